@@ -1,0 +1,14 @@
+//! # bb8-data
+//!
+//! Files and synthetic training images for bb8: PLY meshes, BOP datasets
+//! (camera, models_info, scene ground truth, targets), the BOP19 results CSV,
+//! and the synthetic scene generator that renders through `bb8-core`.
+//!
+//! Every reader checks its input and returns a [`DataError`] that names the
+//! file and what is wrong; none panics on bad data.
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod error;
+
+pub use error::{DataError, Result};
