@@ -28,6 +28,7 @@ pub mod bbox;
 pub mod camera;
 pub mod error;
 pub mod math;
+pub mod metrics;
 pub mod pose;
 
 pub use bbox::{project_corners, project_into, project_points, Bbox3, Box2, Corners2, Corners3};
