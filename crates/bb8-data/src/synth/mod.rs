@@ -4,10 +4,14 @@
 
 pub mod augment;
 pub mod background;
+pub mod lighting;
 pub mod rng;
 pub mod sampler;
+pub mod window;
 
 pub use augment::{augment, AugmentConfig};
 pub use background::BackgroundBank;
+pub use lighting::{Light, LightConfig};
 pub use rng::Pcg32;
 pub use sampler::{PoseSampler, PoseSamplerConfig, ViewSphere};
+pub use window::{Window, WindowRule};

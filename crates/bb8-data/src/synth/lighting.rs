@@ -1,0 +1,140 @@
+//! Random lighting for synthetic renders: an ambient term plus one
+//! directional light whose colour follows a black-body colour temperature.
+
+use bb8_core::nalgebra::Vector3;
+
+use super::rng::Pcg32;
+
+/// sRGB colour of a black body at a few temperatures [K], normalised so the
+/// largest channel is 1 (values from Mitchell Charity's black-body colour
+/// table, CIE 1964 10° observer, rounded).
+const BLACKBODY_RGB: [(f64, [f64; 3]); 7] = [
+    (2000.0, [1.000, 0.541, 0.071]),
+    (3000.0, [1.000, 0.706, 0.420]),
+    (4000.0, [1.000, 0.820, 0.639]),
+    (5000.0, [1.000, 0.894, 0.808]),
+    (6500.0, [1.000, 0.976, 0.992]),
+    (8000.0, [0.890, 0.914, 1.000]),
+    (10000.0, [0.788, 0.855, 1.000]),
+];
+
+/// RGB colour (largest channel 1) of a black body at `kelvin`, linearly
+/// interpolated in the table and clamped to its 2000–10000 K range.
+pub fn blackbody_rgb(kelvin: f64) -> [f64; 3] {
+    let first = BLACKBODY_RGB[0];
+    let last = BLACKBODY_RGB[BLACKBODY_RGB.len() - 1];
+    if kelvin.is_nan() || kelvin <= first.0 {
+        return first.1;
+    }
+    if kelvin >= last.0 {
+        return last.1;
+    }
+    for w in BLACKBODY_RGB.windows(2) {
+        let ((k0, c0), (k1, c1)) = (w[0], w[1]);
+        if kelvin <= k1 {
+            let a = (kelvin - k0) / (k1 - k0);
+            return [
+                c0[0] + a * (c1[0] - c0[0]),
+                c0[1] + a * (c1[1] - c0[1]),
+                c0[2] + a * (c1[2] - c0[2]),
+            ];
+        }
+    }
+    last.1
+}
+
+/// One lighting condition, in the camera frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Light {
+    /// Unit vector from the surface towards the light, camera frame.
+    pub dir_cam: Vector3<f64>,
+    /// Ambient intensity per channel (multiplies the vertex colour).
+    pub ambient_rgb: [f64; 3],
+    /// Directional intensity per channel (multiplies colour × max(0, n·l)).
+    pub diffuse_rgb: [f64; 3],
+}
+
+impl Default for Light {
+    /// A neutral head light: ambient 0.4, diffuse 0.6 from the camera.
+    fn default() -> Self {
+        Self {
+            dir_cam: Vector3::new(0.0, 0.0, -1.0),
+            ambient_rgb: [0.4; 3],
+            diffuse_rgb: [0.6; 3],
+        }
+    }
+}
+
+/// Ranges for random lights.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub struct LightConfig {
+    /// Ambient intensity range.
+    pub ambient: (f64, f64),
+    /// Directional intensity range.
+    pub diffuse: (f64, f64),
+    /// Colour temperature range [K].
+    pub kelvin: (f64, f64),
+    /// Largest angle between the light direction and the direction back to the
+    /// camera [deg]; lights from behind the object are not drawn.
+    pub max_angle_from_camera_deg: f64,
+}
+
+impl Default for LightConfig {
+    fn default() -> Self {
+        Self {
+            ambient: (0.25, 0.6),
+            diffuse: (0.3, 0.9),
+            kelvin: (3000.0, 8000.0),
+            max_angle_from_camera_deg: 75.0,
+        }
+    }
+}
+
+impl LightConfig {
+    /// Draws a light.
+    pub fn sample(&self, rng: &mut Pcg32) -> Light {
+        // Uniform on the spherical cap around the direction back to the camera (−z).
+        let cos_max = self.max_angle_from_camera_deg.to_radians().cos();
+        let cos_t = rng.uniform(cos_max, 1.0);
+        let sin_t = (1.0 - cos_t * cos_t).max(0.0).sqrt();
+        let phi = rng.uniform(0.0, core::f64::consts::TAU);
+        let dir_cam = Vector3::new(sin_t * phi.cos(), sin_t * phi.sin(), -cos_t);
+        let tint = blackbody_rgb(rng.uniform(self.kelvin.0, self.kelvin.1));
+        let a = rng.uniform(self.ambient.0, self.ambient.1);
+        let d = rng.uniform(self.diffuse.0, self.diffuse.1);
+        Light {
+            dir_cam,
+            ambient_rgb: [a * tint[0], a * tint[1], a * tint[2]],
+            diffuse_rgb: [d * tint[0], d * tint[1], d * tint[2]],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn blackbody_is_warm_to_cold() {
+        let warm = blackbody_rgb(2500.0);
+        let cold = blackbody_rgb(9000.0);
+        assert!(warm[2] < warm[0] && cold[2] > cold[0]);
+        assert_eq!(blackbody_rgb(100.0), BLACKBODY_RGB[0].1);
+        assert_eq!(blackbody_rgb(f64::NAN), BLACKBODY_RGB[0].1);
+        assert_eq!(blackbody_rgb(1e6), BLACKBODY_RGB[6].1);
+    }
+
+    #[test]
+    fn lights_face_the_camera_within_the_cap() {
+        let cfg = LightConfig::default();
+        let mut rng = Pcg32::new(3, 3);
+        let cos_max = cfg.max_angle_from_camera_deg.to_radians().cos();
+        for _ in 0..1000 {
+            let l = cfg.sample(&mut rng);
+            assert!((l.dir_cam.norm() - 1.0).abs() < 1e-12);
+            assert!(-l.dir_cam.z >= cos_max - 1e-12);
+            assert!(l.ambient_rgb.iter().all(|&v| (0.0..=0.6).contains(&v)));
+        }
+    }
+}
