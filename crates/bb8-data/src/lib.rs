@@ -9,7 +9,11 @@
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod bop;
 pub mod error;
+pub mod results;
 pub mod synth;
 
+pub use bop::BopDataset;
 pub use error::{DataError, Result};
+pub use results::{read_results, write_results, BopEstimate};
