@@ -9,14 +9,18 @@
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod bop;
 pub mod error;
 pub mod mesh;
 pub mod ply;
+pub mod results;
 pub mod synth;
 
+pub use bop::BopDataset;
 pub use error::{DataError, Result};
 pub use mesh::Mesh;
 pub use ply::{
     encode_ply, parse_ply, read_ply, read_ply_with, write_ply, PlyFormat, PlyReadOptions,
     TextureColors,
 };
+pub use results::{read_results, write_results, BopEstimate};
