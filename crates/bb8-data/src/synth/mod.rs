@@ -14,4 +14,4 @@ pub use background::BackgroundBank;
 pub use lighting::{Light, LightConfig};
 pub use rng::Pcg32;
 pub use sampler::{PoseSampler, PoseSamplerConfig, ViewSphere};
-pub use window::{Window, WindowRule};
+pub use window::WindowRule;

@@ -1,96 +1,13 @@
-//! The image window W that the pose net sees (paper §3.2), and the jitter of
-//! its scale and position used in training (paper §3.5: "we scale the
+//! Training jitter of the pose-net window (paper §3.5: "we scale the
 //! segmented objects by a factor s ∈ [0.8, 1.2] … the object is shifted by
-//! some pixels from the center of the image window").
-//!
-//! # Window rule
-//! The window is a square centred on the object's 2D centre whose side is
-//! `margin × max(box width, box height)` of the object's 2D box in the image
-//! (at run time: the box of the fine segmentation), resampled to the net's
-//! input size. The same rule, with the same `margin`, is written in the
-//! weights metadata so run time and training agree.
+//! some pixels from the center of the image window"). The window itself and
+//! its run-time rule are `bb8_core::window`.
 
 use bb8_core::nalgebra::Point2;
-use bb8_core::{Box2, Corners2, GeomError, Intrinsics};
+use bb8_core::window::{window_for_box, Window};
+use bb8_core::{Box2, GeomError};
 
 use super::rng::Pcg32;
-
-/// A square window of the image, resampled to `size_px × size_px`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Window {
-    /// Image position of the window's top-left edge [px], in the image's
-    /// pixel-centre coordinates (pixel u covers [u − 0.5, u + 0.5]).
-    pub origin_px: Point2<f64>,
-    /// Window pixels per image pixel.
-    pub scale: f64,
-    /// Side of the resampled window [px].
-    pub size_px: usize,
-}
-
-impl Window {
-    /// The window of side `side_img_px` (image pixels) centred at `center_px`,
-    /// resampled to `size_px`.
-    pub fn centered(
-        center_px: &Point2<f64>,
-        side_img_px: f64,
-        size_px: usize,
-    ) -> Result<Self, GeomError> {
-        if !(center_px.x.is_finite() && center_px.y.is_finite() && side_img_px.is_finite()) {
-            return Err(GeomError::NonFinite);
-        }
-        if side_img_px <= 0.0 || size_px == 0 {
-            return Err(GeomError::OutOfRange);
-        }
-        Ok(Self {
-            origin_px: Point2::new(
-                center_px.x - 0.5 * side_img_px,
-                center_px.y - 0.5 * side_img_px,
-            ),
-            scale: size_px as f64 / side_img_px,
-            size_px,
-        })
-    }
-
-    /// Image pixel (centre-based coordinates) → window pixel.
-    pub fn to_window(&self, uv_img: &Point2<f64>) -> Point2<f64> {
-        // Both images use pixel-centre coordinates: window pixel 0 covers
-        // [−0.5, 0.5], i.e. the image span [o, o + 1/s].
-        Point2::new(
-            (uv_img.x - self.origin_px.x) * self.scale - 0.5,
-            (uv_img.y - self.origin_px.y) * self.scale - 0.5,
-        )
-    }
-
-    /// Window pixel → image pixel (inverse of [`Window::to_window`]).
-    pub fn to_image(&self, uv_win: &Point2<f64>) -> Point2<f64> {
-        Point2::new(
-            (uv_win.x + 0.5) / self.scale + self.origin_px.x,
-            (uv_win.y + 0.5) / self.scale + self.origin_px.y,
-        )
-    }
-
-    /// The 8 corners mapped into window pixels.
-    pub fn corners_to_window(&self, c: &Corners2) -> Corners2 {
-        c.map(|p| self.to_window(&p))
-    }
-
-    /// The 8 corners mapped back into image pixels.
-    pub fn corners_to_image(&self, c: &Corners2) -> Corners2 {
-        c.map(|p| self.to_image(&p))
-    }
-
-    /// The intrinsics of the resampled window, so that rendering with them
-    /// gives the window's pixels directly.
-    pub fn intrinsics(&self, k: &Intrinsics) -> Result<Intrinsics, GeomError> {
-        // to_window(u) = (u − o) s − 0.5, applied to u = fx x / z + cx.
-        Intrinsics::new(
-            k.fx * self.scale,
-            k.fy * self.scale,
-            (k.cx - self.origin_px.x) * self.scale - 0.5,
-            (k.cy - self.origin_px.y) * self.scale - 0.5,
-        )
-    }
-}
 
 /// The window rule and its training jitter.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -120,8 +37,7 @@ impl Default for WindowRule {
 impl WindowRule {
     /// The run-time window for a 2D box (no jitter).
     pub fn window(&self, bbox: &Box2) -> Result<Window, GeomError> {
-        let side = self.margin * bbox.width().max(bbox.height()).max(1.0);
-        Window::centered(&bbox.center(), side, self.size_px)
+        window_for_box(bbox, self.margin, self.size_px)
     }
 
     /// A training window for a 2D box: scale and shift jitter.
@@ -142,29 +58,6 @@ impl WindowRule {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use bb8_core::nalgebra::Point3;
-
-    #[test]
-    fn window_maps_round_trip() {
-        let w = Window::centered(&Point2::new(300.0, 200.0), 80.0, 64).unwrap();
-        let p = Point2::new(311.3, 187.9);
-        let q = w.to_image(&w.to_window(&p));
-        assert!((p - q).norm() < 1e-12);
-        // The centre of the window maps to the requested centre.
-        let c = w.to_image(&Point2::new(31.5, 31.5));
-        assert!((c.x - 300.0).abs() < 1e-12 && (c.y - 200.0).abs() < 1e-12);
-    }
-
-    #[test]
-    fn window_intrinsics_project_like_the_mapping() {
-        let k = Intrinsics::new(572.4, 573.6, 325.3, 242.0).unwrap();
-        let w = Window::centered(&Point2::new(350.0, 220.0), 120.0, 96).unwrap();
-        let kw = w.intrinsics(&k).unwrap();
-        let p = Point3::new(20.0, -15.0, 700.0);
-        let a = w.to_window(&k.project(&p).unwrap());
-        let b = kw.project(&p).unwrap();
-        assert!((a - b).norm() < 1e-9);
-    }
 
     #[test]
     fn jitter_stays_in_its_ranges() {
@@ -183,17 +76,5 @@ mod tests {
             let c = w.to_image(&Point2::new(31.5, 31.5));
             assert!((c.x - 140.0).abs() <= 8.0 + 1e-9 && (c.y - 120.0).abs() <= 8.0 + 1e-9);
         }
-    }
-
-    #[test]
-    fn bad_windows_are_errors() {
-        assert_eq!(
-            Window::centered(&Point2::new(0.0, 0.0), 0.0, 64),
-            Err(GeomError::OutOfRange)
-        );
-        assert_eq!(
-            Window::centered(&Point2::new(f64::NAN, 0.0), 10.0, 64),
-            Err(GeomError::NonFinite)
-        );
     }
 }
