@@ -30,6 +30,7 @@ pub mod error;
 pub mod math;
 pub mod metrics;
 pub mod pose;
+pub mod resample;
 pub mod window;
 
 pub use bbox::{project_corners, project_into, project_points, Bbox3, Box2, Corners2, Corners3};

@@ -79,6 +79,19 @@ impl Window {
         c.map(|p| self.to_image(&p))
     }
 
+    /// How to resample the image into this window (optionally mirrored
+    /// left-right, paper §3.3).
+    pub fn resample_spec(&self, mirror: bool) -> crate::resample::ResampleSpec {
+        crate::resample::ResampleSpec {
+            origin_px: self.origin_px,
+            scale_u: self.scale,
+            scale_v: self.scale,
+            out_w: self.size_px,
+            out_h: self.size_px,
+            mirror,
+        }
+    }
+
     /// The intrinsics of the resampled window, so that rendering with them
     /// gives the window's pixels directly.
     pub fn intrinsics(&self, k: &Intrinsics) -> Result<Intrinsics, GeomError> {
