@@ -26,20 +26,24 @@ extern crate std;
 
 pub mod bbox;
 pub mod camera;
+pub mod components;
 pub mod error;
 pub mod math;
 pub mod metrics;
+pub mod mirror;
 pub mod pose;
-pub mod resample;
-pub mod window;
+pub mod symmetry;
 
 pub use bbox::{project_corners, project_into, project_points, Bbox3, Box2, Corners2, Corners3};
 pub use camera::Intrinsics;
+pub use components::{label_components, threshold, Component, Connectivity, GridSize, Labelling};
 pub use error::GeomError;
+pub use mirror::{mirror_corners, mirror_pose, mirror_u, unmirror_corners, MirrorPlane};
 pub use pose::{
     nearest_rotation, rotation_error_deg, rotation_from_matrix, rotation_to_exp_map,
     translation_error_mm, ObjToCam,
 };
+pub use symmetry::{bop_symmetry_transforms, PoseRange, Reduced, Symmetry, SymmetryAxis};
 
 /// Re-export of the linear-algebra crate used in the public API.
 pub use nalgebra;
