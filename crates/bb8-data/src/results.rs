@@ -379,6 +379,18 @@ mod tests {
     }
 
     #[test]
+    fn real_annotation_rotations_are_kept_as_stored() {
+        // A row of LM-O's ground truth (image 750, object 5): 1.4e-2 off orthonormal, as LINEMOD's
+        // annotations are. It is accepted and its numbers are not changed.
+        let row = "2,750,5,1.0,-0.67149847 -0.74655826 -0.02263605 -0.45048134 0.42841167 \
+                   -0.78915854 0.59627354 -0.51759666 -0.62117029,-68.99246058 -121.95122534 \
+                   1013.80832745,1.0";
+        let est = &parse(row).unwrap()[0];
+        assert_eq!(est.cam_r_m2c[1], -0.74655826);
+        assert_eq!(est.pose().cam_r_obj.matrix()[(2, 2)], -0.62117029);
+    }
+
+    #[test]
     fn missing_file_is_io_error() {
         let dir = TempDir::new("results-missing");
         let p = dir.path().join("nope.csv");

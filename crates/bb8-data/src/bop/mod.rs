@@ -38,9 +38,11 @@ pub use targets::{read_targets, Target, TARGETS_BOP19_FILE};
 use crate::{DataError, Result};
 
 /// Tolerance for a stored 3×3 matrix to count as a rotation (max abs entry of
-/// `RᵀR − I`, and |det R − 1|). Files round R to 4–9 significant digits;
-/// 1e-3 accepts 4-digit rounding and rejects anything that is not a rotation.
-pub const FILE_ROTATION_TOL: f64 = 1e-3;
+/// `RᵀR − I`, and |det R − 1|). Real annotations are far from exact: LM-O's
+/// ground truth (the LINEMOD annotations) is off orthonormal by up to
+/// 1.4e-2, so 0.1 accepts every real file while still rejecting what is not
+/// a rotation at all (zero, scaled, a reflection with det −1, garbage).
+pub const FILE_ROTATION_TOL: f64 = 0.1;
 
 /// Which model folder.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
