@@ -32,7 +32,9 @@ pub mod math;
 pub mod metrics;
 pub mod mirror;
 pub mod pose;
+pub mod resample;
 pub mod symmetry;
+pub mod window;
 
 pub use bbox::{project_corners, project_into, project_points, Bbox3, Box2, Corners2, Corners3};
 pub use camera::Intrinsics;
