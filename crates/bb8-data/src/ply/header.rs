@@ -225,16 +225,15 @@ pub(crate) fn parse_header(bytes: &[u8]) -> Result<Header, String> {
                 format = Some(f);
             }
             "comment" => {
-                if words.next() == Some("TextureFile") {
-                    let name = line
-                        .trim_start()
-                        .trim_start_matches("comment")
-                        .trim_start()
-                        .trim_start_matches("TextureFile")
-                        .trim();
-                    if !name.is_empty() {
-                        texture_file = Some(name.to_string());
-                    }
+                let name = line
+                    .trim_start()
+                    .strip_prefix("comment")
+                    .map(str::trim_start)
+                    .and_then(|rest| rest.strip_prefix("TextureFile"))
+                    .filter(|name| name.starts_with(|c: char| c.is_ascii_whitespace()))
+                    .map(str::trim);
+                if let Some(name) = name.filter(|n| !n.is_empty()) {
+                    texture_file = Some(name.to_string());
                 }
             }
             "obj_info" => {}

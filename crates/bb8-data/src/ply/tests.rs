@@ -538,3 +538,21 @@ proptest! {
         let _ = parse(&bytes);
     }
 }
+
+#[test]
+fn fuzz_seed_corpus_is_valid() {
+    // The cargo-fuzz seeds must parse, or fuzzing starts from error paths only.
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz/corpus_seed");
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let m = read_ply_with(
+            &path,
+            &PlyReadOptions::default().texture(TextureColors::Ignore),
+        )
+        .unwrap();
+        assert!(m.triangle_count() >= 1);
+        n += 1;
+    }
+    assert!(n >= 3, "{n} seeds in {}", dir.display());
+}
