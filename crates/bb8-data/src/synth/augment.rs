@@ -286,7 +286,7 @@ mod tests {
         let mut scratch = Vec::new();
         gaussian_blur(&mut flat, 20, 10, 1.5, &mut scratch);
         assert!(flat.iter().all(|&v| v == 77));
-        let mut edge = vec![0u8; 20 * 1 * 3];
+        let mut edge = vec![0u8; 20 * 3];
         for v in &mut edge[30..] {
             *v = 255;
         }

@@ -72,7 +72,7 @@ mod tests {
         for _ in 0..500 {
             let w = rule.jittered(&bbox, &mut rng).unwrap();
             let side = rule.size_px as f64 / w.scale;
-            assert!(side >= 0.8 * 1.4 * 80.0 - 1e-9 && side <= 1.2 * 1.4 * 80.0 + 1e-9);
+            assert!((0.8 * 1.4 * 80.0 - 1e-9..=1.2 * 1.4 * 80.0 + 1e-9).contains(&side));
             let c = w.to_image(&Point2::new(31.5, 31.5));
             assert!((c.x - 140.0).abs() <= 8.0 + 1e-9 && (c.y - 120.0).abs() <= 8.0 + 1e-9);
         }
