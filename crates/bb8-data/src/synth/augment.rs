@@ -210,7 +210,7 @@ pub fn add_noise(rgb: &mut [u8], sigma: f64, rng: &mut Pcg32) {
         return;
     }
     for v in rgb.iter_mut() {
-        *v = to_u8(f64::from(*v) + sigma * rng.normal());
+        *v = to_u8(f64::from(*v) + sigma * rng.normal_fast());
     }
 }
 

@@ -7,6 +7,7 @@ pub mod background;
 pub mod lighting;
 pub mod rng;
 pub mod sampler;
+pub mod scene;
 pub mod window;
 
 pub use augment::{augment, AugmentConfig};
@@ -14,4 +15,8 @@ pub use background::BackgroundBank;
 pub use lighting::{Light, LightConfig};
 pub use rng::Pcg32;
 pub use sampler::{PoseSampler, PoseSamplerConfig, ViewSphere};
+pub use scene::{
+    FrameSample, Occluder, Perturbation, RefinerSample, SceneConfig, SceneGenerator, SynthObject,
+    WindowSample,
+};
 pub use window::WindowRule;

@@ -73,6 +73,18 @@ impl Pcg32 {
         (-2.0 * u1.ln()).sqrt() * (core::f64::consts::TAU * u2).cos()
     }
 
+    /// A fast approximately normal sample (the sum of four uniforms, scaled
+    /// to unit variance; tails end at ±3.46). For per-pixel sensor noise,
+    /// where [`Pcg32::normal`] would cost more than the rest of a frame.
+    pub fn normal_fast(&mut self) -> f64 {
+        let r = self.next_u32();
+        let s = (r & 0xff) + ((r >> 8) & 0xff) + ((r >> 16) & 0xff) + (r >> 24);
+        // Four uniforms on 0..=255: mean 510, variance 4 · (256² − 1) / 12.
+        const MEAN: f64 = 510.0;
+        const INV_STD: f64 = 0.006_765_875_086_793_228; // 1 / sqrt(4 * 65535 / 12)
+        (f64::from(s) - MEAN) * INV_STD
+    }
+
     /// A unit vector uniform on the sphere.
     pub fn unit_vector(&mut self) -> Unit<Vector3<f64>> {
         let z = self.uniform(-1.0, 1.0);
@@ -121,6 +133,20 @@ mod tests {
         assert!((s / nf).abs() < 0.01);
         assert!((s2 / nf - 1.0).abs() < 0.02);
         assert!((m / nf - 0.5).abs() < 0.005);
+    }
+
+    #[test]
+    fn fast_normal_has_unit_variance() {
+        let mut g = Pcg32::new(4, 4);
+        let n = 100_000;
+        let (mut s, mut s2) = (0.0, 0.0);
+        for _ in 0..n {
+            let x = g.normal_fast();
+            s += x;
+            s2 += x * x;
+        }
+        assert!((s / f64::from(n)).abs() < 0.01);
+        assert!((s2 / f64::from(n) - 1.0).abs() < 0.02);
     }
 
     #[test]

@@ -40,18 +40,29 @@ impl WindowRule {
         window_for_box(bbox, self.margin, self.size_px)
     }
 
-    /// A training window for a 2D box: scale and shift jitter.
-    pub fn jittered(&self, bbox: &Box2, rng: &mut Pcg32) -> Result<Window, GeomError> {
+    /// A training window centred near `center_px` (the visible centroid, as
+    /// the segmentation gives at run time) with the side of `bbox`: scale
+    /// and shift jitter.
+    pub fn jittered_at(
+        &self,
+        center_px: &Point2<f64>,
+        bbox: &Box2,
+        rng: &mut Pcg32,
+    ) -> Result<Window, GeomError> {
         let side_box = bbox.width().max(bbox.height()).max(1.0);
         let s = rng.uniform(self.scale_jitter.0, self.scale_jitter.1);
         let dx = rng.uniform(-self.shift_fraction, self.shift_fraction) * side_box;
         let dy = rng.uniform(-self.shift_fraction, self.shift_fraction) * side_box;
-        let c = bbox.center();
         Window::centered(
-            &Point2::new(c.x + dx, c.y + dy),
+            &Point2::new(center_px.x + dx, center_px.y + dy),
             self.margin * side_box * s,
             self.size_px,
         )
+    }
+
+    /// A training window for a 2D box: scale and shift jitter about its centre.
+    pub fn jittered(&self, bbox: &Box2, rng: &mut Pcg32) -> Result<Window, GeomError> {
+        self.jittered_at(&bbox.center(), bbox, rng)
     }
 }
 

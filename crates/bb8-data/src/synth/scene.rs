@@ -1,0 +1,935 @@
+//! Synthetic training samples (paper §3.5, §4.4): the object rendered with
+//! its vertex colours under random light, on a random crop of a real photo,
+//! partly hidden by other objects pasted in front, with photometric noise.
+//!
+//! Three kinds of sample, one per net family:
+//! - [`SceneGenerator::frame`]: a full frame with several objects, their
+//!   visible masks, boxes and visibility (segmentation nets, BOP export);
+//! - [`SceneGenerator::window`]: the window W around one object with its 8
+//!   corner projections in window coordinates, the symmetry range label and
+//!   the mirroring of §3.3 (corner net, Direct head, range classifier);
+//! - [`SceneGenerator::refiner`]: a window plus the rendering (mask or
+//!   colour) of a perturbed pose and the corner offsets that undo the
+//!   perturbation (refiner, Eq. 5).
+//!
+//! Every sample is a pure function of `(seed, index)`.
+
+use bb8_core::mirror::mirror_corners;
+use bb8_core::nalgebra::{Point2, Point3, Rotation3, Vector3};
+use bb8_core::render::{render, Lighting, MeshRef, RenderConfig, RenderTarget};
+use bb8_core::resample::{resample_rgb8, ResampleSpec};
+use bb8_core::symmetry::PoseRange;
+use bb8_core::window::Window;
+use bb8_core::{project_corners, Bbox3, Box2, Corners2, GeomError, Intrinsics, ObjToCam, Symmetry};
+
+use super::augment::{augment, AugmentConfig};
+use super::background::BackgroundBank;
+use super::lighting::LightConfig;
+use super::rng::Pcg32;
+use super::sampler::{place_at, PoseSampler, PoseSamplerConfig};
+use super::window::WindowRule;
+use crate::mesh::Mesh;
+
+/// Id-buffer value of "no mesh".
+const NO_ID: u16 = 0;
+/// Tries to place occluders so that the object stays visible enough.
+const OCCLUDER_TRIES: usize = 4;
+/// Render resolution relative to the net window when the region is larger
+/// than the window: 2 samples per window pixel, averaged by the resampler
+/// as the run-time resampler averages real pixels.
+const RENDER_OVERSAMPLE: f64 = 2.0;
+
+/// A training object: its mesh, 3D box, diameter and symmetry.
+#[derive(Debug, Clone)]
+pub struct SynthObject {
+    /// BOP object id.
+    pub obj_id: u32,
+    /// The mesh [mm], vertex colours used when present.
+    pub mesh: Mesh,
+    /// Its 3D box (from `models_info.json` or the vertices) [mm].
+    pub bbox: Bbox3,
+    /// Its diameter [mm].
+    pub diameter_mm: f64,
+    /// Its symmetry (paper §3.3).
+    pub symmetry: Symmetry,
+}
+
+impl SynthObject {
+    fn mesh_ref(&self) -> Result<MeshRef<'_>, GeomError> {
+        mesh_ref(&self.mesh)
+    }
+}
+
+fn mesh_ref(m: &Mesh) -> Result<MeshRef<'_>, GeomError> {
+    let mut r = MeshRef::new(&m.positions_mm, &m.faces)?;
+    if let Some(c) = &m.colors_rgb {
+        r = r.with_colors(c)?;
+    }
+    if let Some(n) = &m.normals {
+        r = r.with_normals(n)?;
+    }
+    Ok(r)
+}
+
+/// An occluder mesh, scaled to millimetres, with its radius [mm].
+#[derive(Debug, Clone)]
+pub struct Occluder {
+    /// The mesh [mm], centred on its box centre.
+    pub mesh: Mesh,
+    /// Radius of its bounding sphere about the origin [mm].
+    pub radius_mm: f64,
+}
+
+impl Occluder {
+    /// An occluder from a mesh: centred on its box centre and, when
+    /// `target_diameter_mm` is given, scaled so its box diagonal has that length
+    /// (for unitless meshes such as the bunny or the teapot).
+    pub fn new(mut mesh: Mesh, target_diameter_mm: Option<f64>) -> Result<Self, GeomError> {
+        let b = mesh.bbox_mm()?;
+        let c = b.center_mm().coords;
+        for p in &mut mesh.positions_mm {
+            *p -= c;
+        }
+        if let Some(d) = target_diameter_mm {
+            if !(d.is_finite() && d > 0.0) {
+                return Err(GeomError::OutOfRange);
+            }
+            mesh.scale(d / b.diagonal_mm())?;
+        }
+        let radius_mm = mesh
+            .positions_mm
+            .iter()
+            .map(|p| p.coords.norm())
+            .fold(0.0, f64::max);
+        Ok(Self { mesh, radius_mm })
+    }
+}
+
+/// How to synthesise samples.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub struct SceneConfig {
+    /// Camera intrinsics of the full frame.
+    pub k: Intrinsics,
+    /// Full frame width [px].
+    pub width: usize,
+    /// Full frame height [px].
+    pub height: usize,
+    /// Object poses.
+    pub poses: PoseSamplerConfig,
+    /// Lighting.
+    pub light: LightConfig,
+    /// Photometric noise.
+    pub augment: AugmentConfig,
+    /// The pose-net window rule and its jitter.
+    pub window: WindowRule,
+    /// Largest number of occluders per sample.
+    pub max_occluders: usize,
+    /// Probability that a sample has occluders at all.
+    pub occluder_prob: f64,
+    /// Largest hidden fraction of the object (paper §4.4: up to about 60 %).
+    pub max_occlusion: f64,
+}
+
+impl SceneConfig {
+    /// The LM-O camera (640×480) with the default ranges.
+    pub fn lmo() -> Self {
+        Self {
+            k: Intrinsics {
+                fx: 572.4114,
+                fy: 573.57043,
+                cx: 325.2611,
+                cy: 242.04899,
+            },
+            width: 640,
+            height: 480,
+            poses: PoseSamplerConfig::default(),
+            light: LightConfig::default(),
+            augment: AugmentConfig::default(),
+            window: WindowRule::default(),
+            max_occluders: 2,
+            occluder_prob: 0.6,
+            max_occlusion: 0.6,
+        }
+    }
+
+    /// Sets the window rule.
+    #[must_use]
+    pub fn window(mut self, window: WindowRule) -> Self {
+        self.window = window;
+        self
+    }
+
+    /// Sets the pose sampler.
+    #[must_use]
+    pub fn poses(mut self, poses: PoseSamplerConfig) -> Self {
+        self.poses = poses;
+        self
+    }
+
+    /// Sets the photometric augmentation.
+    #[must_use]
+    pub fn augment(mut self, augment: AugmentConfig) -> Self {
+        self.augment = augment;
+        self
+    }
+}
+
+/// One object in a synthetic frame, with BOP's `scene_gt_info` quantities.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameInstance {
+    /// BOP object id.
+    pub obj_id: u32,
+    /// Index of the object in the generator.
+    pub object_index: usize,
+    /// Its pose.
+    pub pose: ObjToCam,
+    /// Box of the full silhouette [px] `[x, y, w, h]` (BOP `bbox_obj`), or −1s.
+    pub bbox_obj: [i32; 4],
+    /// Box of the visible part (BOP `bbox_visib`), or −1s when hidden.
+    pub bbox_visib: [i32; 4],
+    /// Pixels of the full silhouette.
+    pub px_count_all: u32,
+    /// Visible pixels.
+    pub px_count_visib: u32,
+    /// Visible fraction.
+    pub visib_fract: f64,
+}
+
+/// A full synthetic frame.
+#[derive(Debug, Clone)]
+pub struct FrameSample {
+    /// RGB8, `width × height × 3`.
+    pub rgb: Vec<u8>,
+    /// Per pixel: 1 + the instance index of the visible object, 0 for
+    /// background or an occluder.
+    pub visible: Vec<u16>,
+    /// The objects.
+    pub instances: Vec<FrameInstance>,
+}
+
+impl FrameSample {
+    /// Fraction of each cell of a `grid_w × grid_h` grid over the frame that
+    /// instance `inst` covers (the segmentation target S of Eq. 1 and 3).
+    pub fn coverage(
+        &self,
+        inst: usize,
+        width: usize,
+        height: usize,
+        grid_w: usize,
+        grid_h: usize,
+    ) -> Vec<f32> {
+        let mut out = vec![0.0f32; grid_w * grid_h];
+        if width == 0
+            || height == 0
+            || grid_w == 0
+            || grid_h == 0
+            || self.visible.len() != width * height
+        {
+            return out;
+        }
+        let id = (inst + 1) as u16;
+        let mut counts = vec![0u32; grid_w * grid_h];
+        let mut totals = vec![0u32; grid_w * grid_h];
+        for y in 0..height {
+            let gy = y * grid_h / height;
+            for x in 0..width {
+                let g = gy * grid_w + x * grid_w / width;
+                totals[g] += 1;
+                counts[g] += u32::from(self.visible[y * width + x] == id);
+            }
+        }
+        for ((o, c), t) in out.iter_mut().zip(&counts).zip(&totals) {
+            *o = if *t > 0 { *c as f32 / *t as f32 } else { 0.0 };
+        }
+        out
+    }
+}
+
+/// A window sample for the corner net, the Direct head and the classifier.
+#[derive(Debug, Clone)]
+pub struct WindowSample {
+    /// BOP object id.
+    pub obj_id: u32,
+    /// The window pixels (RGB8, `s × s × 3`), mirrored when `mirrored`.
+    pub rgb: Vec<u8>,
+    /// The window in the frame.
+    pub window: Window,
+    /// The rendered pose (frame camera).
+    pub pose: ObjToCam,
+    /// The pose the corners belong to: the rendered pose mapped into the
+    /// restricted range (and into the mirrored window's camera frame when
+    /// mirrored), paper §3.3.
+    pub target_pose: ObjToCam,
+    /// The 8 corner projections of `target_pose` in window pixels.
+    pub corners_win: Corners2,
+    /// Range label (the classifier's target) of the rendered pose.
+    pub range: PoseRange,
+    /// Whether the window is mirrored.
+    pub mirrored: bool,
+    /// Visible fraction of the object.
+    pub visib_fract: f64,
+}
+
+/// A refiner sample (paper Eq. 5).
+#[derive(Debug, Clone)]
+pub struct RefinerSample {
+    /// The window sample (unmirrored).
+    pub base: WindowSample,
+    /// The perturbed pose.
+    pub perturbed: ObjToCam,
+    /// Mask rendering of the perturbed pose in the window (0/1, `s × s`).
+    pub render_mask: Vec<u8>,
+    /// Colour rendering of the perturbed pose in the window (`s × s × 3`).
+    pub render_rgb: Vec<u8>,
+    /// Corners of the perturbed pose in window pixels.
+    pub perturbed_corners_win: Corners2,
+}
+
+/// Perturbation of poses for refiner training (the set N(e, t) of Eq. 5).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Perturbation {
+    /// Largest rotation [deg] about a random axis.
+    pub max_rot_deg: f64,
+    /// Largest in-plane shift, fraction of the object diameter.
+    pub max_shift_fraction: f64,
+    /// Largest relative depth change.
+    pub max_depth_fraction: f64,
+}
+
+impl Default for Perturbation {
+    fn default() -> Self {
+        Self {
+            max_rot_deg: 15.0,
+            max_shift_fraction: 0.1,
+            max_depth_fraction: 0.1,
+        }
+    }
+}
+
+/// Renders samples of a set of objects.
+#[derive(Debug, Clone)]
+pub struct SceneGenerator {
+    objects: Vec<SynthObject>,
+    occluders: Vec<Occluder>,
+    backgrounds: BackgroundBank,
+    cfg: SceneConfig,
+    sampler: PoseSampler,
+}
+
+/// Scratch render buffers for one region.
+struct Region {
+    w: usize,
+    h: usize,
+    k: Intrinsics,
+    rgb: Vec<u8>,
+    depth: Vec<f32>,
+    ids: Vec<u16>,
+    mask: Vec<u8>,
+}
+
+impl Region {
+    fn new(w: usize, h: usize, k: Intrinsics) -> Self {
+        Self {
+            w,
+            h,
+            k,
+            rgb: vec![0; w * h * 3],
+            depth: vec![0.0; w * h],
+            ids: vec![NO_ID; w * h],
+            mask: vec![0; w * h],
+        }
+    }
+}
+
+impl SceneGenerator {
+    /// A generator over `objects`, with `occluders` (may be empty) pasted in
+    /// front and `backgrounds` behind (an empty bank gives grey backgrounds).
+    pub fn new(
+        objects: Vec<SynthObject>,
+        occluders: Vec<Occluder>,
+        backgrounds: BackgroundBank,
+        cfg: SceneConfig,
+    ) -> Result<Self, String> {
+        if objects.is_empty() {
+            return Err("no objects to render".into());
+        }
+        cfg.k.validate().map_err(|e| format!("intrinsics: {e}"))?;
+        if cfg.width == 0 || cfg.height == 0 {
+            return Err("frame size must be > 0".into());
+        }
+        for o in &objects {
+            o.mesh_ref()
+                .map_err(|e| format!("object {}: {e}", o.obj_id))?;
+        }
+        let sampler = PoseSampler::new(cfg.poses)?;
+        Ok(Self {
+            objects,
+            occluders,
+            backgrounds,
+            cfg,
+            sampler,
+        })
+    }
+
+    /// The objects.
+    pub fn objects(&self) -> &[SynthObject] {
+        &self.objects
+    }
+
+    /// The config.
+    pub fn config(&self) -> &SceneConfig {
+        &self.cfg
+    }
+
+    fn rng(seed: u64, index: u64, kind: u64) -> Pcg32 {
+        Pcg32::new(seed ^ index.wrapping_mul(0x9e37_79b9_7f4a_7c15), kind)
+    }
+
+    /// A full frame with the objects `which` (indices into the generator)
+    /// at random poses, plus occluders.
+    pub fn frame(&self, seed: u64, index: u64, which: &[usize]) -> Result<FrameSample, GeomError> {
+        let mut rng = Self::rng(seed, index, 1);
+        let (w, h) = (self.cfg.width, self.cfg.height);
+        let mut reg = Region::new(w, h, self.cfg.k);
+        self.background(&mut rng, &mut reg);
+        let light = to_lighting(&self.cfg.light.sample(&mut rng));
+        let mut instances = Vec::with_capacity(which.len());
+        let mut all_masks: Vec<Vec<u8>> = Vec::with_capacity(which.len());
+        for (n, &oi) in which.iter().enumerate() {
+            let obj = self.objects.get(oi).ok_or(GeomError::OutOfRange)?;
+            let uv = Point2::new(
+                rng.uniform(0.1, 0.9) * w as f64,
+                rng.uniform(0.1, 0.9) * h as f64,
+            );
+            let pose = self.sampler.pose_at(&mut rng, &uv, &self.cfg.k);
+            reg.mask.fill(0);
+            let cfg = RenderConfig::default()
+                .lighting(light)
+                .object_id((n + 1) as u16);
+            let mut t = RenderTarget::new(w, h)
+                .with_mask(&mut reg.mask)
+                .with_depth(&mut reg.depth)
+                .with_rgb(&mut reg.rgb)
+                .with_ids(&mut reg.ids);
+            render(&obj.mesh_ref()?, &pose, &reg.k, &mut t, &cfg)?;
+            all_masks.push(reg.mask.clone());
+            instances.push(FrameInstance {
+                obj_id: obj.obj_id,
+                object_index: oi,
+                pose,
+                bbox_obj: [-1; 4],
+                bbox_visib: [-1; 4],
+                px_count_all: 0,
+                px_count_visib: 0,
+                visib_fract: 0.0,
+            });
+        }
+        if !self.occluders.is_empty() && rng.chance(self.cfg.occluder_prob) && !instances.is_empty()
+        {
+            let n_occ = 1 + rng.below(self.cfg.max_occluders.max(1));
+            for _ in 0..n_occ {
+                let target = &instances[rng.below(instances.len())];
+                let obj = &self.objects[target.object_index];
+                let occ = &self.occluders[rng.below(self.occluders.len())];
+                let pose = self.occluder_pose(&mut rng, &target.pose, obj.diameter_mm, occ);
+                let cfg = RenderConfig::default().lighting(light).object_id(NO_ID);
+                let mut t = RenderTarget::new(w, h)
+                    .with_depth(&mut reg.depth)
+                    .with_rgb(&mut reg.rgb)
+                    .with_ids(&mut reg.ids);
+                // An occluder crossing the near plane is simply clipped.
+                render(&mesh_ref(&occ.mesh)?, &pose, &reg.k, &mut t, &cfg)?;
+            }
+        }
+        for (n, inst) in instances.iter_mut().enumerate() {
+            let id = (n + 1) as u16;
+            let all = &all_masks[n];
+            inst.px_count_all = all.iter().filter(|&&m| m > 0).count() as u32;
+            inst.px_count_visib = reg.ids.iter().filter(|&&i| i == id).count() as u32;
+            inst.visib_fract = if inst.px_count_all > 0 {
+                f64::from(inst.px_count_visib) / f64::from(inst.px_count_all)
+            } else {
+                0.0
+            };
+            inst.bbox_obj = pixel_box(w, h, |i| all[i] > 0);
+            inst.bbox_visib = pixel_box(w, h, |i| reg.ids[i] == id);
+        }
+        let mut scratch = Vec::new();
+        augment(
+            &mut reg.rgb,
+            w,
+            h,
+            &self.cfg.augment,
+            &mut rng,
+            &mut scratch,
+        );
+        Ok(FrameSample {
+            rgb: reg.rgb,
+            visible: reg.ids,
+            instances,
+        })
+    }
+
+    /// A window sample of object `obj_index` (paper §3.2, §3.3, §3.5).
+    pub fn window(
+        &self,
+        seed: u64,
+        index: u64,
+        obj_index: usize,
+    ) -> Result<WindowSample, GeomError> {
+        let mut rng = Self::rng(seed, index, 2);
+        self.window_with(&mut rng, obj_index, true)
+    }
+
+    /// A refiner sample of object `obj_index`: the window (unmirrored) and
+    /// the renderings of a pose perturbed by up to `p`.
+    pub fn refiner(
+        &self,
+        seed: u64,
+        index: u64,
+        obj_index: usize,
+        p: &Perturbation,
+    ) -> Result<RefinerSample, GeomError> {
+        let mut rng = Self::rng(seed, index, 3);
+        let base = self.window_with(&mut rng, obj_index, false)?;
+        let obj = &self.objects[obj_index];
+        let axis = rng.unit_vector();
+        let angle = rng.uniform(0.0, p.max_rot_deg).to_radians();
+        let d = obj.diameter_mm;
+        let dt = Vector3::new(
+            rng.uniform(-1.0, 1.0) * p.max_shift_fraction * d,
+            rng.uniform(-1.0, 1.0) * p.max_shift_fraction * d,
+            rng.uniform(-1.0, 1.0) * p.max_depth_fraction * base.pose.cam_t_obj.z,
+        );
+        let perturbed = ObjToCam::new(
+            Rotation3::from_axis_angle(&axis, angle) * base.pose.cam_r_obj,
+            base.pose.cam_t_obj + dt,
+        );
+        let s = base.window.size_px;
+        let kw = base.window.intrinsics(&self.cfg.k)?;
+        let mut mask = vec![0u8; s * s];
+        let mut depth = vec![0f32; s * s];
+        let mut rgb = vec![0u8; s * s * 3];
+        let mut t = RenderTarget::new(s, s)
+            .with_mask(&mut mask)
+            .with_depth(&mut depth)
+            .with_rgb(&mut rgb);
+        t.clear([0, 0, 0]);
+        render(
+            &obj.mesh_ref()?,
+            &perturbed,
+            &kw,
+            &mut t,
+            &RenderConfig::default(),
+        )?;
+        let perturbed_corners_win = project_corners(&obj.bbox, &perturbed, &kw)?;
+        Ok(RefinerSample {
+            base,
+            perturbed,
+            render_mask: mask,
+            render_rgb: rgb,
+            perturbed_corners_win,
+        })
+    }
+
+    fn window_with(
+        &self,
+        rng: &mut Pcg32,
+        obj_index: usize,
+        allow_mirror: bool,
+    ) -> Result<WindowSample, GeomError> {
+        let obj = self.objects.get(obj_index).ok_or(GeomError::OutOfRange)?;
+        let k = self.cfg.k;
+        let rule = self.cfg.window;
+        // Where in the frame the object is: anywhere, so perspective varies.
+        let uv = Point2::new(
+            rng.uniform(0.15, 0.85) * self.cfg.width as f64,
+            rng.uniform(0.15, 0.85) * self.cfg.height as f64,
+        );
+        let pose = self.sampler.pose_at(rng, &uv, &k);
+        let full = Box2::from_points(&project_corners(&obj.bbox, &pose, &k)?)?;
+        // A square region that holds every jittered window.
+        let side_box = full.width().max(full.height()).max(4.0);
+        let region_side =
+            side_box * rule.margin * rule.scale_jitter.1 * (1.0 + 2.0 * rule.shift_fraction) + 4.0;
+        let q = (RENDER_OVERSAMPLE * rule.size_px as f64 * 1.5 / region_side).min(1.0);
+        let n = ((region_side * q).ceil() as usize).max(8);
+        let region = Window::centered(&full.center(), region_side, n)?;
+        let mut reg = Region::new(n, n, region.intrinsics(&k)?);
+        self.background(rng, &mut reg);
+        let light = to_lighting(&self.cfg.light.sample(rng));
+        let cfg = RenderConfig::default().lighting(light).object_id(1);
+        {
+            let mut t = RenderTarget::new(n, n)
+                .with_mask(&mut reg.mask)
+                .with_depth(&mut reg.depth)
+                .with_rgb(&mut reg.rgb)
+                .with_ids(&mut reg.ids);
+            render(&obj.mesh_ref()?, &pose, &reg.k, &mut t, &cfg)?;
+        }
+        let px_all = reg.mask.iter().filter(|&&m| m > 0).count();
+        if px_all == 0 {
+            return Err(GeomError::Degenerate);
+        }
+        // Occluders: keep the object at least (1 − max_occlusion) visible.
+        if !self.occluders.is_empty() && rng.chance(self.cfg.occluder_prob) {
+            let n_occ = 1 + rng.below(self.cfg.max_occluders.max(1));
+            for _ in 0..n_occ {
+                let occ = &self.occluders[rng.below(self.occluders.len())];
+                for _ in 0..OCCLUDER_TRIES {
+                    let occ_pose = self.occluder_pose(rng, &pose, obj.diameter_mm, occ);
+                    let (mut d2, mut rgb2, mut ids2) =
+                        (reg.depth.clone(), reg.rgb.clone(), reg.ids.clone());
+                    let oc = RenderConfig::default().lighting(light).object_id(NO_ID);
+                    let mut t = RenderTarget::new(n, n)
+                        .with_depth(&mut d2)
+                        .with_rgb(&mut rgb2)
+                        .with_ids(&mut ids2);
+                    render(&mesh_ref(&occ.mesh)?, &occ_pose, &reg.k, &mut t, &oc)?;
+                    let visible = ids2.iter().filter(|&&i| i == 1).count();
+                    if visible as f64 >= (1.0 - self.cfg.max_occlusion) * px_all as f64 {
+                        (reg.depth, reg.rgb, reg.ids) = (d2, rgb2, ids2);
+                        break;
+                    }
+                }
+            }
+        }
+        let visible = reg.ids.iter().filter(|&&i| i == 1).count();
+        let visib_fract = visible as f64 / px_all as f64;
+        // The window the segmentation would give: visible centroid and box.
+        let (cen_r, box_r) = visible_centroid_box(&reg.ids, n, 1).ok_or(GeomError::Degenerate)?;
+        let cen = region.to_image(&cen_r);
+        let box_img = Box2 {
+            u_min: region.to_image(&Point2::new(box_r.u_min, box_r.v_min)).x,
+            v_min: region.to_image(&Point2::new(box_r.u_min, box_r.v_min)).y,
+            u_max: region.to_image(&Point2::new(box_r.u_max, box_r.v_max)).x,
+            v_max: region.to_image(&Point2::new(box_r.u_max, box_r.v_max)).y,
+        };
+        let window = rule.jittered_at(&cen, &box_img, rng)?;
+        // Symmetry: the pose the net must predict (paper §3.3).
+        let red = obj.symmetry.reduce(&pose)?;
+        let mirrored = allow_mirror && red.mirrored;
+        let (target_pose, range) = if allow_mirror {
+            (red.pose, red.range)
+        } else {
+            (pose, red.range)
+        };
+        let kw = window.intrinsics(&k)?;
+        let corners_win = if mirrored {
+            let unmirrored = bb8_core::mirror::mirror_pose(&red.pose, plane_of(&obj.symmetry));
+            let c = project_corners(&obj.bbox, &unmirrored, &kw)?;
+            mirror_corners(&c, window.size_px as u32, plane_of(&obj.symmetry))?
+        } else {
+            project_corners(&obj.bbox, &target_pose, &kw)?
+        };
+        // Camera noise on the region (as a real camera would add it), then
+        // the run-time resampler into the window.
+        let mut scratch = Vec::new();
+        augment(&mut reg.rgb, n, n, &self.cfg.augment, rng, &mut scratch);
+        let s = window.size_px;
+        // Window pixel x is centred at image u = o_w + (x + 0.5) / s_w, which
+        // is region pixel (u − o_r)·s_r − 0.5.
+        let q_r = region.scale;
+        let spec = ResampleSpec {
+            origin_px: Point2::new(
+                (window.origin_px.x - region.origin_px.x) * q_r - 0.5,
+                (window.origin_px.y - region.origin_px.y) * q_r - 0.5,
+            ),
+            scale_u: window.scale / q_r,
+            scale_v: window.scale / q_r,
+            out_w: s,
+            out_h: s,
+            mirror: mirrored,
+        };
+        let mut rgb = vec![0u8; s * s * 3];
+        resample_rgb8(&reg.rgb, n, n, &spec, &mut rgb)?;
+        Ok(WindowSample {
+            obj_id: obj.obj_id,
+            rgb,
+            window,
+            pose,
+            target_pose,
+            corners_win,
+            range,
+            mirrored,
+            visib_fract,
+        })
+    }
+
+    fn background(&self, rng: &mut Pcg32, reg: &mut Region) {
+        if self.backgrounds.is_empty() {
+            reg.rgb.fill(128);
+        } else {
+            self.backgrounds
+                .sample_into(rng, &mut reg.rgb, reg.w, reg.h);
+        }
+        reg.depth.fill(0.0);
+        reg.ids.fill(NO_ID);
+        reg.mask.fill(0);
+    }
+
+    /// A pose for an occluder between the camera and the object, near the
+    /// object's line of sight so that it covers part of it.
+    fn occluder_pose(
+        &self,
+        rng: &mut Pcg32,
+        obj_pose: &ObjToCam,
+        obj_diameter_mm: f64,
+        occ: &Occluder,
+    ) -> ObjToCam {
+        let z_obj = obj_pose.cam_t_obj.z;
+        let gap = obj_diameter_mm * 0.5 + occ.radius_mm + rng.uniform(0.0, 150.0);
+        let near = 4.0 * occ.radius_mm.max(10.0);
+        let z = (z_obj - gap).max(near);
+        // Lateral offset (at the occluder's depth) of up to the two radii.
+        let reach = (obj_diameter_mm * 0.5 * z / z_obj + occ.radius_mm) * 0.9;
+        let dir = rng.uniform(0.0, core::f64::consts::TAU);
+        let r = reach * rng.uniform(0.3, 1.0);
+        let c = obj_pose.cam_t_obj * (z / z_obj);
+        let center = Point3::new(c.x + r * dir.cos(), c.y + r * dir.sin(), z);
+        let uv = self.cfg.k.project_unchecked(&center);
+        place_at(self.sampler.rotation(rng), &uv, z, &self.cfg.k)
+    }
+}
+
+fn plane_of(s: &Symmetry) -> bb8_core::mirror::MirrorPlane {
+    s.axis()
+        .map_or(bb8_core::mirror::MirrorPlane::X, |a| a.mirror)
+}
+
+fn to_lighting(l: &super::lighting::Light) -> Lighting {
+    Lighting::new(l.dir_cam, l.ambient_rgb, l.diffuse_rgb)
+}
+
+/// BOP `[x, y, w, h]` box of the pixels where `hit(i)`, or −1s when none.
+fn pixel_box(w: usize, h: usize, hit: impl Fn(usize) -> bool) -> [i32; 4] {
+    let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
+    for y in 0..h {
+        for x in 0..w {
+            if hit(y * w + x) {
+                x0 = x0.min(x);
+                y0 = y0.min(y);
+                x1 = x1.max(x);
+                y1 = y1.max(y);
+            }
+        }
+    }
+    if x0 == usize::MAX {
+        return [-1; 4];
+    }
+    [
+        x0 as i32,
+        y0 as i32,
+        (x1 - x0 + 1) as i32,
+        (y1 - y0 + 1) as i32,
+    ]
+}
+
+/// Centroid (pixel centres) and outer-edge box of the pixels with `id`.
+fn visible_centroid_box(ids: &[u16], n: usize, id: u16) -> Option<(Point2<f64>, Box2)> {
+    let (mut sx, mut sy, mut cnt) = (0.0, 0.0, 0usize);
+    let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
+    for (i, &v) in ids.iter().enumerate() {
+        if v == id {
+            let (x, y) = (i % n, i / n);
+            sx += x as f64;
+            sy += y as f64;
+            cnt += 1;
+            x0 = x0.min(x);
+            y0 = y0.min(y);
+            x1 = x1.max(x);
+            y1 = y1.max(y);
+        }
+    }
+    (cnt > 0).then(|| {
+        (
+            Point2::new(sx / cnt as f64, sy / cnt as f64),
+            Box2 {
+                u_min: x0 as f64 - 0.5,
+                v_min: y0 as f64 - 0.5,
+                u_max: x1 as f64 + 0.5,
+                v_max: y1 as f64 + 0.5,
+            },
+        )
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bb8_core::symmetry::SymmetryAxis;
+
+    /// A red cube of side 80 mm: its silhouette is the convex hull of its
+    /// box corners, which checks corner targets against pixels.
+    fn cube(symmetry: Symmetry) -> SynthObject {
+        let h = 40.0;
+        let positions_mm: Vec<Point3<f64>> = (0..8)
+            .map(|i| {
+                Point3::new(
+                    if i & 4 != 0 { h } else { -h },
+                    if i & 2 != 0 { h } else { -h },
+                    if i & 1 != 0 { h } else { -h },
+                )
+            })
+            .collect();
+        #[rustfmt::skip]
+        let faces = vec![
+            [0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+            [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3],
+        ];
+        let mesh = Mesh {
+            positions_mm,
+            colors_rgb: Some(vec![[255, 0, 0]; 8]),
+            faces,
+            ..Default::default()
+        };
+        SynthObject {
+            obj_id: 3,
+            bbox: mesh.bbox_mm().unwrap(),
+            diameter_mm: 2.0 * h * 3f64.sqrt(),
+            mesh,
+            symmetry,
+        }
+    }
+
+    fn generator(symmetry: Symmetry) -> SceneGenerator {
+        let cfg = SceneConfig::lmo().augment(AugmentConfig::none());
+        SceneGenerator::new(vec![cube(symmetry)], vec![], BackgroundBank::default(), cfg).unwrap()
+    }
+
+    /// Whether p lies inside the convex hull of pts, at least `margin` px from its edges
+    /// (`margin` < 0: within −margin px outside).
+    fn inside_hull(pts: &Corners2, p: &Point2<f64>, margin: f64) -> bool {
+        // Gift-wrap the hull (8 points).
+        let mut hull: Vec<Point2<f64>> = Vec::new();
+        let start = (0..8)
+            .min_by(|&a, &b| pts[a].x.total_cmp(&pts[b].x))
+            .unwrap();
+        let mut cur = start;
+        loop {
+            hull.push(pts[cur]);
+            let mut next = (cur + 1) % 8;
+            for j in 0..8 {
+                let a = pts[next] - pts[cur];
+                let b = pts[j] - pts[cur];
+                if a.x * b.y - a.y * b.x < 0.0 {
+                    next = j;
+                }
+            }
+            cur = next;
+            if cur == start || hull.len() > 8 {
+                break;
+            }
+        }
+        let n = hull.len();
+        (0..n).all(|i| {
+            let (a, b) = (hull[i], hull[(i + 1) % n]);
+            let e = b - a;
+            let d = (e.x * (p.y - a.y) - e.y * (p.x - a.x)) / e.norm();
+            d >= margin
+        })
+    }
+
+    fn check_alignment(s: &WindowSample) {
+        let n = s.window.size_px;
+        let (mut inside, mut outside) = (0, 0);
+        for y in 0..n {
+            for x in 0..n {
+                let p = Point2::new(x as f64, y as f64);
+                let px = &s.rgb[(y * n + x) * 3..(y * n + x) * 3 + 3];
+                if inside_hull(&s.corners_win, &p, 1.5) {
+                    assert!(
+                        px[0] > px[1] + 20 && px[1] < 60,
+                        "({x},{y}) inside but {px:?}"
+                    );
+                    inside += 1;
+                } else if !inside_hull(&s.corners_win, &p, -1.5) {
+                    assert_eq!(px, [128, 128, 128], "({x},{y}) outside but {px:?}");
+                    outside += 1;
+                }
+            }
+        }
+        assert!(inside > 50 && outside > 50, "{inside} {outside}");
+    }
+
+    #[test]
+    fn window_corners_frame_the_rendered_object() {
+        let g = generator(Symmetry::None);
+        for i in 0..8 {
+            let s = g.window(1, i, 0).unwrap();
+            assert!(!s.mirrored && s.range == PoseRange::R1);
+            check_alignment(&s);
+        }
+    }
+
+    #[test]
+    fn mirrored_windows_keep_corners_on_the_object() {
+        let axis = SymmetryAxis::new(
+            Vector3::z(),
+            Point3::origin(),
+            bb8_core::mirror::MirrorPlane::X,
+        )
+        .unwrap();
+        let g = generator(Symmetry::discrete(axis, 2).unwrap());
+        let mut mirrored = 0;
+        for i in 0..16 {
+            let s = g.window(2, i, 0).unwrap();
+            mirrored += usize::from(s.mirrored);
+            assert_eq!(s.mirrored, s.range.mirrored());
+            check_alignment(&s);
+        }
+        assert!(mirrored > 0 && mirrored < 16, "{mirrored}");
+    }
+
+    #[test]
+    fn samples_are_deterministic() {
+        let g = generator(Symmetry::None);
+        assert_eq!(
+            g.window(5, 9, 0).unwrap().rgb,
+            g.window(5, 9, 0).unwrap().rgb
+        );
+        assert_ne!(
+            g.window(5, 9, 0).unwrap().rgb,
+            g.window(5, 10, 0).unwrap().rgb
+        );
+        let a = g.frame(5, 3, &[0]).unwrap();
+        assert_eq!(a.rgb, g.frame(5, 3, &[0]).unwrap().rgb);
+    }
+
+    #[test]
+    fn frame_instances_have_consistent_counts() {
+        let g = generator(Symmetry::None);
+        let f = g.frame(3, 1, &[0]).unwrap();
+        let inst = &f.instances[0];
+        assert!(inst.px_count_visib > 0 && inst.px_count_visib <= inst.px_count_all);
+        assert!(
+            (inst.visib_fract - 1.0).abs() < 1e-12,
+            "no occluders: fully visible"
+        );
+        let cov = f.coverage(0, 640, 480, 64, 48);
+        let covered: f32 = cov.iter().sum::<f32>() * 100.0;
+        assert!((covered - inst.px_count_visib as f32).abs() < 1.0);
+    }
+
+    #[test]
+    fn refiner_sample_renders_the_perturbed_pose() {
+        let g = generator(Symmetry::None);
+        let r = g.refiner(4, 2, 0, &Perturbation::default()).unwrap();
+        let n = r.base.window.size_px;
+        let covered = r.render_mask.iter().filter(|&&m| m > 0).count();
+        assert!(covered > 20);
+        // Every mask pixel lies inside the hull of the perturbed corners.
+        for y in 0..n {
+            for x in 0..n {
+                if r.render_mask[y * n + x] > 0 {
+                    assert!(inside_hull(
+                        &r.perturbed_corners_win,
+                        &Point2::new(x as f64, y as f64),
+                        -1.0
+                    ));
+                }
+            }
+        }
+    }
+}
