@@ -11,6 +11,7 @@
 
 mod error;
 mod score;
+mod synth;
 mod table;
 
 use std::io::Write;
@@ -50,12 +51,15 @@ struct Cli {
 enum Command {
     /// Score a BOP19 results CSV against a BOP dataset split (AR_MSSD, AR_MSPD, ADD(-S), 2D projection, 5cm5°)
     Score(score::ScoreArgs),
+    /// Render a synthetic training set from object meshes, in BOP layout, with a contact sheet
+    Synth(synth::SynthArgs),
 }
 
 /// Runs one subcommand, writing its report to `out`.
 fn dispatch(command: &Command, out: &mut dyn Write) -> Result<(), CliError> {
     match command {
         Command::Score(args) => score::run(args, out),
+        Command::Synth(args) => synth::run(args, out),
     }
 }
 
