@@ -33,6 +33,7 @@ pub mod math;
 pub mod metrics;
 pub mod mirror;
 pub mod pose;
+pub mod render;
 pub mod resample;
 pub mod symmetry;
 pub mod window;
@@ -46,6 +47,10 @@ pub use mirror::{mirror_corners, mirror_pose, mirror_u, unmirror_corners, Mirror
 pub use pose::{
     nearest_rotation, rotation_error_deg, rotation_from_matrix, rotation_to_exp_map,
     translation_error_mm, ObjToCam,
+};
+pub use render::{
+    render, Culling, Lighting, MeshRef, RenderConfig, RenderStats, RenderTarget, VertexScratch,
+    NEAR_PLANE_MM,
 };
 pub use symmetry::{bop_symmetry_transforms, PoseRange, Reduced, Symmetry, SymmetryAxis};
 

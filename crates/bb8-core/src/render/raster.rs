@@ -1,0 +1,363 @@
+//! Scan conversion of one projected triangle with integer edge functions.
+//!
+//! Vertices are snapped to a 1/2^[`SUBPIXEL_BITS`] pixel grid and the three
+//! edge functions are evaluated exactly in `i64`, so coverage is decided
+//! without rounding: a pixel centre on an edge shared by two triangles goes
+//! to exactly one of them (top-left rule, as in Direct3D and OpenGL). Depth
+//! and colour are interpolated perspective-correctly: `1/z` and `colour/z`
+//! are affine in screen space (plane equations in f32), and each written
+//! pixel divides once.
+//!
+//! Reference: J. Pineda, "A parallel algorithm for polygon rasterization",
+//! SIGGRAPH 1988 (edge functions); the Direct3D 11 rasterization rules
+//! (8 sub-pixel bits, top-left rule).
+
+use super::RenderTarget;
+use crate::Intrinsics;
+
+/// Sub-pixel precision of snapped vertices [bits]; Direct3D 11 uses 8.
+pub const SUBPIXEL_BITS: u32 = 8;
+const SUB: i64 = 1 << SUBPIXEL_BITS;
+const SUB_F: f64 = SUB as f64;
+
+/// Half-size of the guard band [px]: projected vertices must lie within
+/// ±`GUARD_BAND_PX` of the window origin, so snapped coordinates stay below
+/// 2^28 and edge-function products below 2^59 (no `i64` overflow).
+/// Triangles reaching further are clipped in the camera frame first.
+pub const GUARD_BAND_PX: f64 = (1u64 << 20) as f64;
+
+/// Makes snapped values non-negative before the truncating cast, so that
+/// the cast rounds down (|value| < 2^29 ≪ 2^31).
+const SNAP_OFFSET: f64 = (1u64 << 31) as f64;
+
+/// Widest pixel box [px] scanned with the scalar row loop.
+const NARROW_PX: usize = 4;
+
+/// What the loops write, beyond the coverage mask.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Writes {
+    pub(crate) mask_value: u8,
+    pub(crate) object_id: u16,
+}
+
+/// A vertex after projection: snapped position and 1/z.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(crate) struct Screen {
+    /// Snapped position, 1/SUB px units (|x|, |y| ≤ 2^28).
+    x: i32,
+    y: i32,
+    /// 1 / z [1/mm].
+    iz: f32,
+}
+
+#[inline]
+fn snap(px: f64) -> i32 {
+    let px = px.clamp(-GUARD_BAND_PX, GUARD_BAND_PX);
+    ((px * SUB_F + 0.5 + SNAP_OFFSET) as i64 - SNAP_OFFSET as i64) as i32
+}
+
+/// Projects a camera-frame point (z > 0) with the window's intrinsics and
+/// snaps it. The flag is false when the point falls outside the guard band
+/// (or is not finite); the position is then clamped to it.
+#[inline]
+pub(crate) fn project(k: &Intrinsics, p: &[f64; 3]) -> (Screen, bool) {
+    let iz = 1.0 / p[2];
+    let u = k.fx * p[0] * iz + k.cx;
+    let v = k.fy * p[1] * iz + k.cy;
+    let band = -GUARD_BAND_PX..=GUARD_BAND_PX;
+    let inside = band.contains(&u) && band.contains(&v);
+    (
+        Screen {
+            x: snap(u),
+            y: snap(v),
+            iz: iz as f32,
+        },
+        inside,
+    )
+}
+
+/// The vertex in front of the near plane.
+pub(crate) const NEAR_OK: u8 = 1;
+/// The vertex projects inside the guard band.
+pub(crate) const IN_GUARD: u8 = 2;
+
+/// One vertex after the vertex stage (camera transform, near-plane test,
+/// projection, snapping): the element of the optional scratch buffer of
+/// [`RenderTarget::with_vertex_scratch`](super::RenderTarget::with_vertex_scratch).
+/// Its content is private and rewritten by every render.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct VertexScratch {
+    pub(crate) s: Screen,
+    pub(crate) flags: u8,
+}
+
+/// Twice the signed screen area of a projected triangle [1/SUB² px²]:
+/// negative when it is counter-clockwise seen from the camera (v down),
+/// i.e. faces the camera under the PLY/OpenGL winding rule.
+#[inline]
+pub(crate) fn signed_area(s: &[Screen; 3]) -> i64 {
+    let d = |i: usize| (s[i].x as i64 - s[0].x as i64, s[i].y as i64 - s[0].y as i64);
+    let ((x1, y1), (x2, y2)) = (d(1), d(2));
+    x1 * y2 - y1 * x2
+}
+
+/// An affine function of the pixel position, `value(x, y) = at_ref +
+/// dx·(x − x_ref) + dy·(y − y_ref)`, with the reference at the first pixel
+/// of the bounding box so that f32 offsets stay small.
+#[derive(Debug, Clone, Copy, Default)]
+struct PlaneEq {
+    at_ref: f64,
+    dx: f64,
+    dy: f64,
+}
+
+/// A triangle ready to scan: oriented clockwise on screen, with the pixel
+/// box it may cover (non-empty, inside the window).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Setup {
+    s: [Screen; 3],
+    /// `order[i]`: which input vertex `s[i]` is (the orientation may swap).
+    order: [usize; 3],
+    /// Twice the area [1/SUB² px²], > 0.
+    area: i64,
+    px0: i64,
+    px1: i64,
+    py0: i64,
+    py1: i64,
+}
+
+/// Orients the projected triangle (`area` from [`signed_area`], ≠ 0) and
+/// finds its pixel box in a `width × height` window; `None` when the box
+/// holds no pixel centre (most triangles of a detailed mesh in a small
+/// window).
+#[inline]
+pub(crate) fn setup(mut s: [Screen; 3], area: i64, width: usize, height: usize) -> Option<Setup> {
+    let mut order = [0, 1, 2];
+    let mut area = area;
+    if area < 0 {
+        s.swap(1, 2);
+        order = [0, 2, 1];
+        area = -area;
+    }
+    // Pixel centres (integer coordinates) inside the bounding box and window.
+    let min_x = s[0].x.min(s[1].x).min(s[2].x) as i64;
+    let max_x = s[0].x.max(s[1].x).max(s[2].x) as i64;
+    let min_y = s[0].y.min(s[1].y).min(s[2].y) as i64;
+    let max_y = s[0].y.max(s[1].y).max(s[2].y) as i64;
+    let px0 = (-((-min_x) >> SUBPIXEL_BITS)).max(0);
+    let px1 = (max_x >> SUBPIXEL_BITS).min(width as i64 - 1);
+    let py0 = (-((-min_y) >> SUBPIXEL_BITS)).max(0);
+    let py1 = (max_y >> SUBPIXEL_BITS).min(height as i64 - 1);
+    if px0 > px1 || py0 > py1 || area == 0 {
+        return None;
+    }
+    Some(Setup {
+        s,
+        order,
+        area,
+        px0,
+        px1,
+        py0,
+        py1,
+    })
+}
+
+/// Scans a set-up triangle into `target`. `rgb` holds the shaded colours
+/// of the input vertices (input order; used when the target has colour).
+/// Returns the number of pixels covered.
+#[inline]
+pub(crate) fn fill(
+    target: &mut RenderTarget<'_>,
+    t: &Setup,
+    rgb: &[[f64; 3]; 3],
+    writes: Writes,
+) -> u32 {
+    match (target.depth.is_some(), target.rgb.is_some()) {
+        (false, _) => fill_impl::<false, false>(target, t, rgb, writes),
+        (true, false) => fill_impl::<true, false>(target, t, rgb, writes),
+        (true, true) => fill_impl::<true, true>(target, t, rgb, writes),
+    }
+}
+
+/// [`fill`] for a fixed set of buffers: `DEPTH` resolves visibility (and
+/// writes ids), `SHADE` writes colour.
+fn fill_impl<const DEPTH: bool, const SHADE: bool>(
+    target: &mut RenderTarget<'_>,
+    t: &Setup,
+    rgb: &[[f64; 3]; 3],
+    writes: Writes,
+) -> u32 {
+    let s = &t.s;
+    let (px0, px1, py0, py1) = (t.px0, t.px1, t.py0, t.py1);
+    // Edge i runs between the two vertices other than i; its function is
+    // ≥ 0 inside. Bias −1 excludes pixel centres exactly on edges that are
+    // neither top nor left.
+    let mut row = [0i64; 3];
+    let mut step_x = [0i64; 3];
+    let mut step_y = [0i64; 3];
+    for i in 0..3 {
+        let (a, b) = (&s[(i + 1) % 3], &s[(i + 2) % 3]);
+        let (ax, ay) = (a.x as i64, a.y as i64);
+        let (dx, dy) = (b.x as i64 - ax, b.y as i64 - ay);
+        let top_left = dy < 0 || (dy == 0 && dx > 0);
+        let bias = if top_left { 0 } else { -1 };
+        row[i] = dx * (py0 * SUB - ay) - dy * (px0 * SUB - ax) + bias;
+        step_x[i] = -dy * SUB;
+        step_y[i] = dx * SUB;
+    }
+
+    // Plane equations of 1/z and colour/z over the snapped triangle (only
+    // when depth is resolved: a mask alone needs none).
+    let mut iz_plane = PlaneEq::default();
+    let mut rgb_planes = [PlaneEq::default(); 3];
+    if DEPTH {
+        let xf = |i: usize| s[i].x as f64 / SUB_F;
+        let yf = |i: usize| s[i].y as f64 / SUB_F;
+        let (e1x, e1y, e2x, e2y) = (xf(1) - xf(0), yf(1) - yf(0), xf(2) - xf(0), yf(2) - yf(0));
+        let inv_d = SUB_F * SUB_F / t.area as f64;
+        let (rx, ry) = (px0 as f64 - xf(0), py0 as f64 - yf(0));
+        let plane = |a0: f64, a1: f64, a2: f64| {
+            let (d1, d2) = (a1 - a0, a2 - a0);
+            let dx = (d1 * e2y - d2 * e1y) * inv_d;
+            let dy = (d2 * e1x - d1 * e2x) * inv_d;
+            PlaneEq {
+                at_ref: a0 + dx * rx + dy * ry,
+                dx,
+                dy,
+            }
+        };
+        iz_plane = plane(s[0].iz as f64, s[1].iz as f64, s[2].iz as f64);
+        if SHADE {
+            let c_iz = |i: usize, c: usize| rgb[t.order[i]][c] * s[i].iz as f64;
+            for (c, p) in rgb_planes.iter_mut().enumerate() {
+                *p = plane(c_iz(0, c), c_iz(1, c), c_iz(2, c));
+            }
+        }
+    }
+
+    let width = target.width;
+    let (x0, x1) = (px0 as usize, px1 as usize);
+    let mut covered = 0u32;
+    for py in py0..=py1 {
+        let row_base = py as usize * width;
+        let mut e = row;
+        if !DEPTH {
+            // Mask only: branch-free, since tiny triangles make the inside
+            // test unpredictable.
+            if let Some(m) = target
+                .mask
+                .as_deref_mut()
+                .and_then(|m| m.get_mut(row_base + x0..row_base + x1 + 1))
+            {
+                if m.len() <= NARROW_PX {
+                    // Most boxes are a pixel or two wide: a scalar loop.
+                    // The empty `black_box` keeps the compiler from
+                    // vectorising it, whose per-triangle set-up costs more
+                    // than these few pixels (cachegrind: 10% fewer
+                    // instructions per render of obj_000001).
+                    for px in m.iter_mut() {
+                        let inside = (e[0] | e[1] | e[2]) >= 0;
+                        covered += inside as u32;
+                        *px = if inside { writes.mask_value } else { *px };
+                        e[0] += step_x[0];
+                        e[1] += step_x[1];
+                        e[2] += step_x[2];
+                        core::hint::black_box(());
+                    }
+                } else {
+                    for px in m.iter_mut() {
+                        let inside = (e[0] | e[1] | e[2]) >= 0;
+                        covered += inside as u32;
+                        *px = if inside { writes.mask_value } else { *px };
+                        for i in 0..3 {
+                            e[i] += step_x[i];
+                        }
+                    }
+                }
+            }
+        } else {
+            let dy = (py - py0) as f64;
+            let iz_row = (iz_plane.at_ref + iz_plane.dy * dy) as f32;
+            let iz_dx = iz_plane.dx as f32;
+            for px in x0..=x1 {
+                if (e[0] | e[1] | e[2]) >= 0 {
+                    covered += 1;
+                    let idx = row_base + px;
+                    if let Some(m) = target.mask.as_deref_mut().and_then(|m| m.get_mut(idx)) {
+                        *m = writes.mask_value;
+                    }
+                    let fx = (px - x0) as f32;
+                    let iz = iz_row + iz_dx * fx;
+                    write_visible::<SHADE>(target, idx, iz, px - x0, dy, &rgb_planes, writes);
+                }
+                for i in 0..3 {
+                    e[i] += step_x[i];
+                }
+            }
+        }
+        for i in 0..3 {
+            row[i] += step_y[i];
+        }
+    }
+    covered
+}
+
+/// Depth test and the depth, id and colour writes of one covered pixel.
+#[inline]
+fn write_visible<const SHADE: bool>(
+    target: &mut RenderTarget<'_>,
+    idx: usize,
+    iz: f32,
+    dx_px: usize,
+    dy_px: f64,
+    rgb_planes: &[PlaneEq; 3],
+    writes: Writes,
+) {
+    if iz <= 0.0 {
+        return;
+    }
+    let z = 1.0 / iz;
+    let Some(d) = target.depth.as_deref_mut().and_then(|d| d.get_mut(idx)) else {
+        return;
+    };
+    // 0 marks an empty pixel (BOP depth convention); nearer wins, ties keep
+    // what was drawn first.
+    if !(*d <= 0.0 || z < *d) {
+        return;
+    }
+    *d = z;
+    if let Some(id) = target.ids.as_deref_mut().and_then(|b| b.get_mut(idx)) {
+        *id = writes.object_id;
+    }
+    if SHADE {
+        if let Some(px) = target
+            .rgb
+            .as_deref_mut()
+            .and_then(|b| b.get_mut(3 * idx..3 * idx + 3))
+        {
+            let dx = dx_px as f64;
+            for (c, p) in rgb_planes.iter().enumerate() {
+                let c_iz = (p.at_ref + p.dy * dy_px + p.dx * dx) as f32;
+                // Clamped, then + 0.5 and truncated: round to nearest.
+                px[c] = ((c_iz * z).clamp(0.0, 255.0) + 0.5) as u8;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn snapping_rounds_to_the_nearest_grid_step() {
+        assert_eq!(snap(0.0), 0);
+        assert_eq!(snap(1.0) as i64, SUB);
+        assert_eq!(snap(-1.0) as i64, -SUB);
+        assert_eq!(snap(-0.4 / SUB_F), 0);
+        assert_eq!(snap(-0.6 / SUB_F), -1);
+        assert_eq!(snap(0.6 / SUB_F), 1);
+        assert_eq!(snap(1e30), snap(GUARD_BAND_PX));
+        assert_eq!(snap(GUARD_BAND_PX) as i64, (1i64 << 20) * SUB);
+    }
+}
