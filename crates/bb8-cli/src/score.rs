@@ -33,7 +33,7 @@ use crate::table::{Align, Table};
 /// Decimals of the printed recalls.
 const RECALL_DECIMALS: usize = 4;
 
-/// Decimals of the printed mean time per image [s].
+/// Decimals of the printed mean time per image \[s\].
 const TIME_DECIMALS: usize = 3;
 
 /// Name used for the standard output in error messages.

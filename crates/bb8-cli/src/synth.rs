@@ -24,9 +24,9 @@ fn assets_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets")
 }
 
-/// Thumbnail side on the contact sheet [px].
+/// Thumbnail side on the contact sheet \[px\].
 const THUMB_W: u32 = 320;
-/// Thumbnail height [px].
+/// Thumbnail height \[px\].
 const THUMB_H: u32 = 240;
 /// Thumbnails per row of the contact sheet.
 const SHEET_COLS: u32 = 4;

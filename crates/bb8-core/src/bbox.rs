@@ -18,10 +18,10 @@ use nalgebra::{Point2, Point3, Vector3};
 
 use crate::{GeomError, Intrinsics, ObjToCam};
 
-/// The 8 corners of a 3D box in the object frame [mm], in [`CORNER_BITS`] order.
+/// The 8 corners of a 3D box in the object frame \[mm\], in [`CORNER_BITS`] order.
 pub type Corners3 = [Point3<f64>; 8];
 
-/// The 8 projected corners [px], in [`CORNER_BITS`] order.
+/// The 8 projected corners \[px\], in [`CORNER_BITS`] order.
 pub type Corners2 = [Point2<f64>; 8];
 
 /// Corner `i` → which end (0 = min, 1 = max) of the box it takes on x, y, z.
@@ -31,18 +31,18 @@ pub const CORNER_BITS: [[u8; 3]; 8] = [
     [1, 0, 0], [1, 0, 1], [1, 1, 0], [1, 1, 1],
 ];
 
-/// An axis-aligned box in the object frame [mm].
+/// An axis-aligned box in the object frame \[mm\].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Bbox3 {
-    /// Minimum corner [mm].
+    /// Minimum corner \[mm\].
     pub min_mm: Point3<f64>,
-    /// Maximum corner [mm].
+    /// Maximum corner \[mm\].
     pub max_mm: Point3<f64>,
 }
 
 impl Bbox3 {
     /// Builds the box from BOP `models_info.json` extents: `min_x, min_y,
-    /// min_z` and `size_x, size_y, size_z` [mm]. Sizes must be finite and > 0.
+    /// min_z` and `size_x, size_y, size_z` \[mm\]. Sizes must be finite and > 0.
     pub fn from_extents(min_mm: [f64; 3], size_mm: [f64; 3]) -> Result<Self, GeomError> {
         if min_mm.iter().chain(size_mm.iter()).any(|v| !v.is_finite()) {
             return Err(GeomError::NonFinite);
@@ -57,7 +57,7 @@ impl Bbox3 {
         })
     }
 
-    /// The tight box of a vertex slice [mm]. Errors on an empty slice, a
+    /// The tight box of a vertex slice \[mm\]. Errors on an empty slice, a
     /// non-finite vertex or a box that is flat along some axis.
     pub fn from_points(points_mm: &[Point3<f64>]) -> Result<Self, GeomError> {
         let first = points_mm.first().ok_or(GeomError::BadMesh)?;
@@ -76,17 +76,17 @@ impl Bbox3 {
         Self::from_extents([min.x, min.y, min.z], [size.x, size.y, size.z])
     }
 
-    /// Box size along x, y, z [mm].
+    /// Box size along x, y, z \[mm\].
     pub fn size_mm(&self) -> Vector3<f64> {
         self.max_mm - self.min_mm
     }
 
-    /// Box centre [mm].
+    /// Box centre \[mm\].
     pub fn center_mm(&self) -> Point3<f64> {
         nalgebra::center(&self.min_mm, &self.max_mm)
     }
 
-    /// Length of the box diagonal [mm].
+    /// Length of the box diagonal \[mm\].
     pub fn diagonal_mm(&self) -> f64 {
         self.size_mm().norm()
     }
@@ -120,18 +120,18 @@ impl Bbox3 {
 /// A 2D axis-aligned box in pixels: `[u_min, v_min] – [u_max, v_max]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Box2 {
-    /// Smallest u [px].
+    /// Smallest u \[px\].
     pub u_min: f64,
-    /// Smallest v [px].
+    /// Smallest v \[px\].
     pub v_min: f64,
-    /// Largest u [px].
+    /// Largest u \[px\].
     pub u_max: f64,
-    /// Largest v [px].
+    /// Largest v \[px\].
     pub v_max: f64,
 }
 
 impl Box2 {
-    /// The tight box of a non-empty point slice [px]. Errors on an empty slice
+    /// The tight box of a non-empty point slice \[px\]. Errors on an empty slice
     /// or a non-finite point.
     pub fn from_points(uv: &[Point2<f64>]) -> Result<Self, GeomError> {
         let first = uv
@@ -155,17 +155,17 @@ impl Box2 {
         Ok(b)
     }
 
-    /// Width [px].
+    /// Width \[px\].
     pub fn width(&self) -> f64 {
         self.u_max - self.u_min
     }
 
-    /// Height [px].
+    /// Height \[px\].
     pub fn height(&self) -> f64 {
         self.v_max - self.v_min
     }
 
-    /// Centre [px].
+    /// Centre \[px\].
     pub fn center(&self) -> Point2<f64> {
         Point2::new(
             0.5 * (self.u_min + self.u_max),
@@ -174,7 +174,7 @@ impl Box2 {
     }
 }
 
-/// Projects the 8 corners of `bbox` under `pose` with intrinsics `k` [px].
+/// Projects the 8 corners of `bbox` under `pose` with intrinsics `k` \[px\].
 ///
 /// Errors: bad intrinsics, non-finite pose, or a corner on or behind the
 /// camera plane.
@@ -186,7 +186,7 @@ pub fn project_corners(
     project_points(&bbox.corners(), pose, k)
 }
 
-/// Projects 8 object-frame points [mm] under `pose` with intrinsics `k` [px].
+/// Projects 8 object-frame points \[mm\] under `pose` with intrinsics `k` \[px\].
 pub fn project_points(
     p_obj: &Corners3,
     pose: &ObjToCam,
@@ -200,7 +200,7 @@ pub fn project_points(
     Ok(out)
 }
 
-/// Projects any number of object-frame points [mm] into `out` [px]
+/// Projects any number of object-frame points \[mm\] into `out` \[px\]
 /// (allocation-free). `out.len()` must equal `p_obj.len()`.
 pub fn project_into(
     p_obj: &[Point3<f64>],

@@ -12,13 +12,13 @@ use crate::GeomError;
 /// Pinhole intrinsics: focal lengths and principal point, all in pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Intrinsics {
-    /// Focal length along u [px].
+    /// Focal length along u \[px\].
     pub fx: f64,
-    /// Focal length along v [px].
+    /// Focal length along v \[px\].
     pub fy: f64,
-    /// Principal point u [px].
+    /// Principal point u \[px\].
     pub cx: f64,
-    /// Principal point v [px].
+    /// Principal point v \[px\].
     pub cy: f64,
 }
 
@@ -66,7 +66,7 @@ impl Intrinsics {
         Matrix3::new(self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0)
     }
 
-    /// Projects a camera-frame point [mm] to pixels, without checks: the caller
+    /// Projects a camera-frame point \[mm\] to pixels, without checks: the caller
     /// guarantees `p_cam.z > 0`. Used in inner loops after validation.
     #[inline]
     pub fn project_unchecked(&self, p_cam: &Point3<f64>) -> Point2<f64> {
@@ -77,7 +77,7 @@ impl Intrinsics {
         )
     }
 
-    /// Projects a camera-frame point [mm] to pixels.
+    /// Projects a camera-frame point \[mm\] to pixels.
     ///
     /// Errors: [`GeomError::NonFinite`] for a non-finite point,
     /// [`GeomError::BehindCamera`] when `z ≤ 0`.
@@ -106,7 +106,7 @@ impl Intrinsics {
         Point2::new((uv.x - self.cx) / self.fx, (uv.y - self.cy) / self.fy)
     }
 
-    /// Back-projects a pixel at depth `z_mm` (> 0) to the camera-frame point [mm].
+    /// Back-projects a pixel at depth `z_mm` (> 0) to the camera-frame point \[mm\].
     ///
     /// # Example
     /// ```

@@ -3,8 +3,8 @@
 //! recall helpers of `score.py`.
 //!
 //! Every function works on a caller-provided vertex slice `pts` (object frame,
-//! [mm]) and never allocates. A pose is given as the rotation `r_*` and the
-//! translation `t_*` [mm] of the model-to-camera transform
+//! \[mm\]) and never allocates. A pose is given as the rotation `r_*` and the
+//! translation `t_*` \[mm\] of the model-to-camera transform
 //! `x_cam = R · x_obj + t`; the rotation matrix is used exactly as stored
 //! (nalgebra's `Rotation3` keeps the matrix it was built from, so a file's
 //! slightly non-orthonormal `R` built with `Rotation3::from_matrix_unchecked`
@@ -71,23 +71,23 @@ pub const MSSD_THRESHOLDS_DIAMETER_FRACTION: [f64; 10] = [
 pub const MSPD_THRESHOLDS_PX: [f64; 10] =
     [5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0, 45.0, 50.0];
 
-/// Image width [px] that MSPD errors are normalised to: the toolkit multiplies
+/// Image width \[px\] that MSPD errors are normalised to: the toolkit multiplies
 /// the error by `640 / width` (`eval_calc_scores.py`, `normalized_by_im_width`).
 pub const MSPD_REFERENCE_WIDTH_PX: f64 = 640.0;
 
-/// 2D-projection thresholds [px]: 5 px is Brachmann et al.'s (CVPR 2016) and
+/// 2D-projection thresholds \[px\]: 5 px is Brachmann et al.'s (CVPR 2016) and
 /// the toolkit's default `correct_th["proj"]`; 15 px is also commonly quoted.
 pub const PROJ_THRESHOLDS_PX: [f64; 2] = [5.0, 15.0];
 
-/// 5cm5° rotation threshold [deg] (Shotton et al., CVPR 2013).
+/// 5cm5° rotation threshold \[deg\] (Shotton et al., CVPR 2013).
 pub const CM_DEG_MAX_DEG: f64 = 5.0;
 
-/// 5cm5° translation threshold [mm] (Shotton et al., CVPR 2013).
+/// 5cm5° translation threshold \[mm\] (Shotton et al., CVPR 2013).
 pub const CM_DEG_MAX_MM: f64 = 50.0;
 
 /// `bop_toolkit`'s default `rete` threshold `[5.0, 5.0]`: commented
 /// "[deg, cm]" in `eval_calc_scores.py`, but `te` is in mm, so it really means
-/// 5° and 5 mm [mm].
+/// 5° and 5 mm \[mm\].
 pub const TOOLKIT_DEFAULT_RETE_MAX_MM: f64 = 5.0;
 
 fn check_pose(r: &Rotation3<f64>, t: &Vector3<f64>) -> Result<(), GeomError> {
@@ -148,11 +148,11 @@ fn finite(e: f64) -> Result<f64, GeomError> {
 /// Average Distance of Model Points (ADD) for objects with no
 /// indistinguishable views — Hinterstoisser et al. (ACCV 2012).
 ///
-/// `mean_i ‖(R_est p_i + t_est) − (R_gt p_i + t_gt)‖` [mm].
+/// `mean_i ‖(R_est p_i + t_est) − (R_gt p_i + t_gt)‖` \[mm\].
 ///
-/// - `r_est`, `t_est`: estimated rotation and translation [mm].
-/// - `r_gt`, `t_gt`: ground-truth rotation and translation [mm].
-/// - `pts`: n ≥ 1 model vertices, object frame [mm].
+/// - `r_est`, `t_est`: estimated rotation and translation \[mm\].
+/// - `r_gt`, `t_gt`: ground-truth rotation and translation \[mm\].
+/// - `pts`: n ≥ 1 model vertices, object frame \[mm\].
 ///
 /// Errors: [`GeomError::TooFewPoints`] for no vertex,
 /// [`GeomError::NonFinite`] for a non-finite input.
@@ -208,7 +208,7 @@ fn mean_nearest_distance(
 /// Average Distance of Model Points for objects with indistinguishable views
 /// (ADI, also ADD-S) — Hinterstoisser et al. (ACCV 2012).
 ///
-/// `mean_i min_j ‖(R_gt p_i + t_gt) − (R_est p_j + t_est)‖` [mm]: from each
+/// `mean_i min_j ‖(R_gt p_i + t_gt) − (R_est p_j + t_est)‖` \[mm\]: from each
 /// ground-truth-posed vertex to the nearest estimate-posed vertex, as the
 /// toolkit's k-d-tree query, here by O(n²) brute force.
 ///
@@ -266,13 +266,13 @@ pub fn adi_with_scratch(
     mean_nearest_distance(r_gt, t_gt, pts, |j| est[j])
 }
 
-/// Average distance of the projections of the model vertices [px] — the
+/// Average distance of the projections of the model vertices \[px\] — the
 /// "2D projection" error of Brachmann et al. (CVPR 2016).
 ///
-/// `mean_i ‖π(K, R_est p_i + t_est) − π(K, R_gt p_i + t_gt)‖` [px], no
+/// `mean_i ‖π(K, R_est p_i + t_est) − π(K, R_gt p_i + t_gt)‖` \[px\], no
 /// symmetry handling.
 ///
-/// - `k`: pinhole intrinsics of the image [px].
+/// - `k`: pinhole intrinsics of the image \[px\].
 /// - other arguments as [`add`].
 ///
 /// Errors: as [`add`], and [`GeomError::BehindCamera`] when a posed vertex
@@ -309,7 +309,7 @@ pub fn proj(
     finite(sum / pts.len() as f64)
 }
 
-/// Rotational error [deg] in the toolkit's form:
+/// Rotational error \[deg\] in the toolkit's form:
 /// `acos(clamp((trace(R_est · R_gt⁻¹) − 1) / 2, −1, 1)) · 180 / π`, with the
 /// general matrix inverse of `R_gt` (as `np.linalg.inv`), not its transpose.
 ///
@@ -342,7 +342,7 @@ pub fn re(r_est: &Rotation3<f64>, r_gt: &Rotation3<f64>) -> Result<f64, GeomErro
     Ok(180.0 * error_rad / PI)
 }
 
-/// Translational error `‖t_gt − t_est‖` [mm] — Hodaň et al. (ECCVW 2016).
+/// Translational error `‖t_gt − t_est‖` \[mm\] — Hodaň et al. (ECCVW 2016).
 ///
 /// Errors: [`GeomError::NonFinite`] for a non-finite input.
 pub fn te(t_est: &Vector3<f64>, t_gt: &Vector3<f64>) -> Result<f64, GeomError> {
@@ -386,14 +386,14 @@ fn check_syms(syms: &[ObjToCam]) -> Result<(), GeomError> {
     }
 }
 
-/// Maximum Symmetry-Aware Surface Distance (MSSD) [mm] — BOP Challenge 2019
+/// Maximum Symmetry-Aware Surface Distance (MSSD) \[mm\] — BOP Challenge 2019
 /// (Hodaň et al., "BOP: Benchmark for 6D Object Pose Estimation", ECCV 2018,
 /// and bop.felk.cvut.cz/challenges/bop-challenge-2019).
 ///
 /// `min_S max_i ‖(R_est p_i + t_est) − (R_gt R_S p_i + R_gt t_S + t_gt)‖`.
 ///
 /// - `syms`: the object's symmetry transforms, each an [`ObjToCam`] that maps
-///   the object frame onto itself (`R_S`, `t_S` [mm]); the set must contain
+///   the object frame onto itself (`R_S`, `t_S` \[mm\]); the set must contain
 ///   the identity, as the toolkit's `get_symmetry_transformations` does.
 /// - other arguments as [`add`].
 ///
@@ -440,14 +440,14 @@ pub fn mssd(
     finite(math::sqrt(best_sq))
 }
 
-/// Maximum Symmetry-Aware Projection Distance (MSPD) [px] — BOP Challenge
+/// Maximum Symmetry-Aware Projection Distance (MSPD) \[px\] — BOP Challenge
 /// 2019 (Hodaň et al., ECCV 2018 and bop.felk.cvut.cz/challenges/bop-challenge-2019).
 ///
 /// `min_S max_i ‖π(K, R_est p_i + t_est) − π(K, R_gt R_S p_i + R_gt t_S + t_gt)‖`.
 /// The BOP scorer then multiplies it by
 /// [`MSPD_REFERENCE_WIDTH_PX`]` / image width`; this function does not.
 ///
-/// Arguments as [`mssd`], with `k` the image's intrinsics [px].
+/// Arguments as [`mssd`], with `k` the image's intrinsics \[px\].
 ///
 /// Errors: as [`mssd`], and [`GeomError::BehindCamera`] when a posed vertex
 /// has `z ≤ 0`.

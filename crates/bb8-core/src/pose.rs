@@ -9,13 +9,13 @@ use crate::{math, GeomError};
 /// accepted as a rotation. BOP files store R with 8–9 significant digits.
 pub const ROTATION_TOL: f64 = 1e-5;
 
-/// A rigid transform that maps object-frame points [mm] to camera-frame
-/// points [mm]: `p_cam = cam_r_obj · p_obj + cam_t_obj`.
+/// A rigid transform that maps object-frame points \[mm\] to camera-frame
+/// points \[mm\]: `p_cam = cam_r_obj · p_obj + cam_t_obj`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ObjToCam {
     /// Rotation from the object frame to the camera frame.
     pub cam_r_obj: Rotation3<f64>,
-    /// Position of the object origin in the camera frame [mm].
+    /// Position of the object origin in the camera frame \[mm\].
     pub cam_t_obj: Vector3<f64>,
 }
 
@@ -34,7 +34,7 @@ impl ObjToCam {
         }
     }
 
-    /// Builds a pose from a rotation and a translation [mm].
+    /// Builds a pose from a rotation and a translation \[mm\].
     pub fn new(cam_r_obj: Rotation3<f64>, cam_t_obj: Vector3<f64>) -> Self {
         Self {
             cam_r_obj,
@@ -43,7 +43,7 @@ impl ObjToCam {
     }
 
     /// Builds a pose from a row-major 3×3 rotation (BOP `cam_R_m2c`) and a
-    /// translation [mm] (BOP `cam_t_m2c`).
+    /// translation \[mm\] (BOP `cam_t_m2c`).
     ///
     /// The matrix must be a rotation to within [`ROTATION_TOL`]; it is then
     /// re-orthonormalised exactly (nearest rotation in the Frobenius sense).
@@ -74,8 +74,8 @@ impl ObjToCam {
         ]
     }
 
-    /// Builds a pose from an exponential map (axis × angle [rad], object to
-    /// camera) and a translation [mm].
+    /// Builds a pose from an exponential map (axis × angle \[rad\], object to
+    /// camera) and a translation \[mm\].
     pub fn from_exp_map(e: &Vector3<f64>, t_mm: &Vector3<f64>) -> Result<Self, GeomError> {
         if !(e.iter().chain(t_mm.iter()).all(|v| v.is_finite())) {
             return Err(GeomError::NonFinite);
@@ -83,7 +83,7 @@ impl ObjToCam {
         Ok(Self::new(Rotation3::from_scaled_axis(*e), *t_mm))
     }
 
-    /// The exponential map (axis × angle [rad], angle in [0, π]) of the rotation.
+    /// The exponential map (axis × angle \[rad\], angle in [0, π]) of the rotation.
     pub fn exp_map(&self) -> Vector3<f64> {
         rotation_to_exp_map(&self.cam_r_obj)
     }
@@ -93,12 +93,12 @@ impl ObjToCam {
         UnitQuaternion::from_rotation_matrix(&self.cam_r_obj)
     }
 
-    /// Builds a pose from a unit quaternion and a translation [mm].
+    /// Builds a pose from a unit quaternion and a translation \[mm\].
     pub fn from_quaternion(q: &UnitQuaternion<f64>, t_mm: &Vector3<f64>) -> Self {
         Self::new(q.to_rotation_matrix(), *t_mm)
     }
 
-    /// Maps an object-frame point [mm] to the camera frame [mm].
+    /// Maps an object-frame point \[mm\] to the camera frame \[mm\].
     #[inline]
     pub fn transform_point(&self, p_obj: &Point3<f64>) -> Point3<f64> {
         self.cam_r_obj * p_obj + self.cam_t_obj
@@ -118,7 +118,7 @@ impl ObjToCam {
         )
     }
 
-    /// The camera centre expressed in the object frame [mm]: `−Rᵀ t`.
+    /// The camera centre expressed in the object frame \[mm\]: `−Rᵀ t`.
     pub fn camera_center_obj(&self) -> Point3<f64> {
         Point3::from(-(self.cam_r_obj.inverse() * self.cam_t_obj))
     }
@@ -130,7 +130,7 @@ impl ObjToCam {
     }
 }
 
-/// Angle of the relative rotation `R_est R_gtᵀ` [deg], in [0, 180].
+/// Angle of the relative rotation `R_est R_gtᵀ` \[deg\], in [0, 180].
 ///
 /// Computed as `2·atan2(‖q_v‖, |q_w|)` of the relative quaternion, which is
 /// accurate down to 1e-14° (the `acos` form of BOP's `re`, kept in
@@ -150,12 +150,12 @@ pub fn rotation_error_deg(r_est: &Rotation3<f64>, r_gt: &Rotation3<f64>) -> f64 
     (2.0 * math::atan2(q.imag().norm(), math::abs(q.w))).to_degrees()
 }
 
-/// Translation error ‖t_est − t_gt‖ [mm], as BOP's `te`.
+/// Translation error ‖t_est − t_gt‖ \[mm\], as BOP's `te`.
 pub fn translation_error_mm(t_est: &Vector3<f64>, t_gt: &Vector3<f64>) -> f64 {
     (t_est - t_gt).norm()
 }
 
-/// The exponential map (axis × angle [rad], angle in [0, π]) of a rotation.
+/// The exponential map (axis × angle \[rad\], angle in [0, π]) of a rotation.
 ///
 /// Robust at angles near 0 and π (computed through the quaternion).
 pub fn rotation_to_exp_map(r: &Rotation3<f64>) -> Vector3<f64> {

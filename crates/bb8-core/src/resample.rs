@@ -23,15 +23,15 @@ pub const MAX_SUPERSAMPLES: usize = 4;
 /// Where to read and how large to write.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ResampleSpec {
-    /// Image position of the region's top-left edge [px] (pixel-centre coordinates).
+    /// Image position of the region's top-left edge \[px\] (pixel-centre coordinates).
     pub origin_px: Point2<f64>,
     /// Output pixels per image pixel along u.
     pub scale_u: f64,
     /// Output pixels per image pixel along v.
     pub scale_v: f64,
-    /// Output width [px].
+    /// Output width \[px\].
     pub out_w: usize,
-    /// Output height [px].
+    /// Output height \[px\].
     pub out_h: usize,
     /// Mirror left-right: output column `x` reads the position of column `out_w − 1 − x`.
     pub mirror: bool,

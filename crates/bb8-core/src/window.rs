@@ -18,12 +18,12 @@ use crate::{Box2, Corners2, GeomError, Intrinsics};
 /// A square window of the image, resampled to `size_px × size_px`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Window {
-    /// Image position of the window's top-left edge [px], in the image's
+    /// Image position of the window's top-left edge \[px\], in the image's
     /// pixel-centre coordinates (pixel u covers [u − 0.5, u + 0.5]).
     pub origin_px: Point2<f64>,
     /// Window pixels per image pixel.
     pub scale: f64,
-    /// Side of the resampled window [px].
+    /// Side of the resampled window \[px\].
     pub size_px: usize,
 }
 

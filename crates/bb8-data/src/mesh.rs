@@ -21,7 +21,7 @@ use crate::{DataError, Result};
 /// checks this and the other invariants that the readers guarantee.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Mesh {
-    /// Vertex positions in the object frame [mm] (see the module doc on units).
+    /// Vertex positions in the object frame \[mm\] (see the module doc on units).
     pub positions_mm: Vec<Point3<f64>>,
     /// Per-vertex normals in the object frame (unit length as stored; not
     /// re-normalised).
@@ -54,7 +54,7 @@ impl Mesh {
         self.faces.len()
     }
 
-    /// The tight axis-aligned box of the vertices [mm].
+    /// The tight axis-aligned box of the vertices \[mm\].
     pub fn bbox_mm(&self) -> std::result::Result<Bbox3, GeomError> {
         Bbox3::from_points(&self.positions_mm)
     }

@@ -6,8 +6,8 @@
 //! ```
 //!
 //! `R` is the row-major model-to-camera rotation (9 space-separated values),
-//! `t` the translation [mm], `time` the wall time spent on the whole image
-//! [s], equal on every row of that image (a negative time means "not
+//! `t` the translation \[mm\], `time` the wall time spent on the whole image
+//! \[s\], equal on every row of that image (a negative time means "not
 //! measured", as the toolkit's writer uses −1).
 
 use std::collections::BTreeMap;
@@ -23,7 +23,7 @@ use crate::{DataError, Result};
 /// The header line of a BOP19 results file.
 pub const RESULTS_HEADER: &str = "scene_id,im_id,obj_id,score,R,t,time";
 
-/// Largest difference between the times of two rows of one image [s]
+/// Largest difference between the times of two rows of one image \[s\]
 /// (`bop_toolkit` `check_bop_results` and `eval_bop19_pose.py` use 0.001).
 pub const TIME_TOLERANCE_S: f64 = 0.001;
 
@@ -43,9 +43,9 @@ pub struct BopEstimate {
     pub score: f64,
     /// Model-to-camera rotation, row-major, as stored.
     pub cam_r_m2c: [f64; 9],
-    /// Model-to-camera translation [mm].
+    /// Model-to-camera translation \[mm\].
     pub cam_t_m2c_mm: [f64; 3],
-    /// Time spent on the image [s]; negative when not measured.
+    /// Time spent on the image \[s\]; negative when not measured.
     pub time_s: f64,
 }
 
@@ -276,7 +276,7 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     })
 }
 
-/// Mean over images of the per-image time [s], as `eval_bop19_pose.py`
+/// Mean over images of the per-image time \[s\], as `eval_bop19_pose.py`
 /// computes `bop19_average_time_per_image`; `None` when there is no
 /// estimate or some time is negative (not measured). Assumes the one-time-
 /// per-image rule that [`read_results`] enforces (the first row's time is

@@ -19,11 +19,11 @@ pub struct EvalConfig {
     pub mspd_thresholds_px: Vec<f64>,
     /// ADD(-S) threshold, fraction of the diameter.
     pub add_threshold_diameter_fraction: f64,
-    /// 2D-projection thresholds [px], one recall each.
+    /// 2D-projection thresholds \[px\], one recall each.
     pub proj_thresholds_px: Vec<f64>,
-    /// 5cm5°: rotation threshold [deg].
+    /// 5cm5°: rotation threshold \[deg\].
     pub cm_deg_max_deg: f64,
-    /// 5cm5°: translation threshold [mm].
+    /// 5cm5°: translation threshold \[mm\].
     pub cm_deg_max_mm: f64,
     /// Also report `rete` at the toolkit's default `[5.0, 5.0]`, which is
     /// 5° / 5 mm because `te` is in mm.

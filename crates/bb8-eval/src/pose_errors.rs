@@ -13,9 +13,9 @@ use bb8_core::{GeomError, Intrinsics, ObjToCam};
 pub struct EvalModel {
     /// Object id.
     pub obj_id: u32,
-    /// Diameter [mm] from `models_info.json`.
+    /// Diameter \[mm\] from `models_info.json`.
     pub diameter_mm: f64,
-    /// Vertices of `models_eval/obj_XXXXXX.ply` [mm].
+    /// Vertices of `models_eval/obj_XXXXXX.ply` \[mm\].
     pub pts_mm: Vec<Point3<f64>>,
     /// Symmetry transforms, identity first (see [`crate::symmetry_transforms`]).
     pub symmetries: Vec<ObjToCam>,
@@ -26,19 +26,19 @@ pub struct EvalModel {
 /// Raw errors of one (estimate, ground truth) pair, before normalisation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PairErrors {
-    /// MSSD [mm]; infinity when the bounding spheres do not overlap.
+    /// MSSD \[mm\]; infinity when the bounding spheres do not overlap.
     pub mssd_mm: f64,
-    /// MSPD [px] at the image's own width; infinity when a vertex is behind
+    /// MSPD \[px\] at the image's own width; infinity when a vertex is behind
     /// the camera.
     pub mspd_px: f64,
-    /// ADD or ADI [mm]; infinity when the bounding spheres do not overlap.
+    /// ADD or ADI \[mm\]; infinity when the bounding spheres do not overlap.
     pub ad_mm: f64,
-    /// Mean 2D projection distance [px]; infinity when a vertex is behind
+    /// Mean 2D projection distance \[px\]; infinity when a vertex is behind
     /// the camera.
     pub proj_px: f64,
-    /// Rotation error [deg] (toolkit `re`).
+    /// Rotation error \[deg\] (toolkit `re`).
     pub re_deg: f64,
-    /// Translation error [mm] (toolkit `te`).
+    /// Translation error \[mm\] (toolkit `te`).
     pub te_mm: f64,
 }
 

@@ -74,7 +74,7 @@ pub struct Report {
     pub metrics: Vec<MetricScores>,
     /// `rete` at the toolkit's default 5° / 5 mm, when configured.
     pub toolkit_default_rete: Option<MetricScores>,
-    /// Mean time per image [s] over the images of the results file; `None`
+    /// Mean time per image \[s\] over the images of the results file; `None`
     /// when some time is missing (negative).
     pub mean_time_per_image_s: Option<f64>,
     /// The settings used.

@@ -11,7 +11,7 @@
 //! 3. The valid instances are, per target object, its `inst_count` most
 //!    visible ones; their number is the number of targets.
 //! 4. Per metric and threshold, estimates are matched greedily
-//!    ([`crate::matching`]); recall = matched valid instances / targets,
+//!    (the `matching` module); recall = matched valid instances / targets,
 //!    pooled over all objects and per object.
 
 use std::collections::{BTreeMap, BTreeSet};

@@ -11,11 +11,11 @@ use crate::Result;
 /// The dataset camera (BOP `camera.json`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CameraInfo {
-    /// Focal lengths and principal point [px].
+    /// Focal lengths and principal point \[px\].
     pub intrinsics: Intrinsics,
-    /// Image width [px].
+    /// Image width \[px\].
     pub width_px: u32,
-    /// Image height [px].
+    /// Image height \[px\].
     pub height_px: u32,
     /// Depth unit: a depth-image value times this is millimetres (absent in
     /// some datasets).

@@ -19,16 +19,16 @@ pub type DiscreteSymmetry = [f64; 16];
 pub struct ContinuousSymmetry {
     /// Axis direction, object frame (non-zero, as stored; not normalised).
     pub axis: [f64; 3],
-    /// A point of the axis, object frame [mm].
+    /// A point of the axis, object frame \[mm\].
     pub offset_mm: [f64; 3],
 }
 
 /// One object's entry of `models_info.json`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ModelInfo {
-    /// Largest distance between two vertices [mm].
+    /// Largest distance between two vertices \[mm\].
     pub diameter_mm: f64,
-    /// Bounding box from `min_x, min_y, min_z, size_x, size_y, size_z` [mm].
+    /// Bounding box from `min_x, min_y, min_z, size_x, size_y, size_z` \[mm\].
     pub bbox: Bbox3,
     /// `symmetries_discrete`, as stored (empty when absent).
     pub symmetries_discrete: Vec<DiscreteSymmetry>,

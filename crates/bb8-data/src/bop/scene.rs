@@ -14,7 +14,7 @@ use crate::Result;
 /// One image's camera (`scene_camera.json`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ImageCamera {
-    /// `cam_K`, row-major 3×3, as stored [px].
+    /// `cam_K`, row-major 3×3, as stored \[px\].
     pub cam_k: [f64; 9],
     /// The same, as validated pinhole intrinsics (zero skew).
     pub intrinsics: Intrinsics,
@@ -29,7 +29,7 @@ pub struct GtInstance {
     pub obj_id: u32,
     /// `cam_R_m2c`: model-to-camera rotation, row-major, as stored.
     pub cam_r_m2c: [f64; 9],
-    /// `cam_t_m2c`: model-to-camera translation [mm].
+    /// `cam_t_m2c`: model-to-camera translation \[mm\].
     pub cam_t_m2c_mm: [f64; 3],
 }
 
@@ -49,9 +49,9 @@ impl GtInstance {
 /// order as the image's [`GtInstance`]s.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GtInfo {
-    /// Box of the whole projected object `[x, y, w, h]` [px] (−1 when empty).
+    /// Box of the whole projected object `[x, y, w, h]` \[px\] (−1 when empty).
     pub bbox_obj: [i64; 4],
-    /// Box of the visible part `[x, y, w, h]` [px] (−1 when empty).
+    /// Box of the visible part `[x, y, w, h]` \[px\] (−1 when empty).
     pub bbox_visib: [i64; 4],
     /// Pixels of the object's silhouette.
     pub px_count_all: i64,

@@ -20,11 +20,11 @@ pub struct AugmentConfig {
     pub contrast: f64,
     /// Saturation factor range (1 ± saturation); 0 leaves colours alone.
     pub saturation: f64,
-    /// Largest hue rotation [deg] (±).
+    /// Largest hue rotation \[deg\] (±).
     pub hue_deg: f64,
     /// Probability of a Gaussian blur.
     pub blur_prob: f64,
-    /// Largest blur standard deviation [px].
+    /// Largest blur standard deviation \[px\].
     pub blur_sigma_px: f64,
     /// Largest standard deviation of additive Gaussian sensor noise, in 8-bit levels.
     pub noise_sigma: f64,

@@ -73,10 +73,10 @@ pub struct LightConfig {
     pub ambient: (f64, f64),
     /// Directional intensity range.
     pub diffuse: (f64, f64),
-    /// Colour temperature range [K].
+    /// Colour temperature range \[K\].
     pub kelvin: (f64, f64),
     /// Largest angle between the light direction and the direction back to the
-    /// camera [deg]; lights from behind the object are not drawn.
+    /// camera \[deg\]; lights from behind the object are not drawn.
     pub max_angle_from_camera_deg: f64,
 }
 

@@ -32,10 +32,10 @@ pub enum ViewSphere {
 pub struct PoseSamplerConfig {
     /// Part of the sphere the viewpoints come from.
     pub sphere: ViewSphere,
-    /// Camera-to-object distance range [mm], sampled uniformly in inverse
+    /// Camera-to-object distance range \[mm\], sampled uniformly in inverse
     /// distance so that apparent sizes are uniform.
     pub distance_mm: (f64, f64),
-    /// Largest in-plane roll of the camera about its optical axis [rad];
+    /// Largest in-plane roll of the camera about its optical axis \[rad\];
     /// π gives any roll.
     pub max_inplane_rad: f64,
 }
@@ -58,14 +58,14 @@ impl PoseSamplerConfig {
         self
     }
 
-    /// Sets the distance range [mm].
+    /// Sets the distance range \[mm\].
     #[must_use]
     pub fn distance_mm(mut self, near_mm: f64, far_mm: f64) -> Self {
         self.distance_mm = (near_mm, far_mm);
         self
     }
 
-    /// Sets the largest in-plane roll [rad].
+    /// Sets the largest in-plane roll \[rad\].
     #[must_use]
     pub fn max_inplane_rad(mut self, max_inplane_rad: f64) -> Self {
         self.max_inplane_rad = max_inplane_rad;
@@ -149,7 +149,7 @@ impl PoseSampler {
         }
     }
 
-    /// A random distance [mm], uniform in 1/d between the configured bounds.
+    /// A random distance \[mm\], uniform in 1/d between the configured bounds.
     pub fn distance_mm(&self, rng: &mut Pcg32) -> f64 {
         let (near, far) = self.cfg.distance_mm;
         1.0 / rng.uniform(1.0 / far, 1.0 / near)

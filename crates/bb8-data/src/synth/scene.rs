@@ -44,11 +44,11 @@ const RENDER_OVERSAMPLE: f64 = 2.0;
 pub struct SynthObject {
     /// BOP object id.
     pub obj_id: u32,
-    /// The mesh [mm], vertex colours used when present.
+    /// The mesh \[mm\], vertex colours used when present.
     pub mesh: Mesh,
-    /// Its 3D box (from `models_info.json` or the vertices) [mm].
+    /// Its 3D box (from `models_info.json` or the vertices) \[mm\].
     pub bbox: Bbox3,
-    /// Its diameter [mm].
+    /// Its diameter \[mm\].
     pub diameter_mm: f64,
     /// Its symmetry (paper §3.3).
     pub symmetry: Symmetry,
@@ -71,12 +71,12 @@ fn mesh_ref(m: &Mesh) -> Result<MeshRef<'_>, GeomError> {
     Ok(r)
 }
 
-/// An occluder mesh, scaled to millimetres, with its radius [mm].
+/// An occluder mesh, scaled to millimetres, with its radius \[mm\].
 #[derive(Debug, Clone)]
 pub struct Occluder {
-    /// The mesh [mm], centred on its box centre.
+    /// The mesh \[mm\], centred on its box centre.
     pub mesh: Mesh,
-    /// Radius of its bounding sphere about the origin [mm].
+    /// Radius of its bounding sphere about the origin \[mm\].
     pub radius_mm: f64,
 }
 
@@ -111,9 +111,9 @@ impl Occluder {
 pub struct SceneConfig {
     /// Camera intrinsics of the full frame.
     pub k: Intrinsics,
-    /// Full frame width [px].
+    /// Full frame width \[px\].
     pub width: usize,
-    /// Full frame height [px].
+    /// Full frame height \[px\].
     pub height: usize,
     /// Object poses.
     pub poses: PoseSamplerConfig,
@@ -184,7 +184,7 @@ pub struct FrameInstance {
     pub object_index: usize,
     /// Its pose.
     pub pose: ObjToCam,
-    /// Box of the full silhouette [px] `[x, y, w, h]` (BOP `bbox_obj`), or −1s.
+    /// Box of the full silhouette \[px\] `[x, y, w, h]` (BOP `bbox_obj`), or −1s.
     pub bbox_obj: [i32; 4],
     /// Box of the visible part (BOP `bbox_visib`), or −1s when hidden.
     pub bbox_visib: [i32; 4],
@@ -289,7 +289,7 @@ pub struct RefinerSample {
 /// Perturbation of poses for refiner training (the set N(e, t) of Eq. 5).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Perturbation {
-    /// Largest rotation [deg] about a random axis.
+    /// Largest rotation \[deg\] about a random axis.
     pub max_rot_deg: f64,
     /// Largest in-plane shift, fraction of the object diameter.
     pub max_shift_fraction: f64,
