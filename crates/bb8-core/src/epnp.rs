@@ -1,5 +1,5 @@
 //! EPnP: the pose of an object from n ≥ 4 correspondences between object
-//! points [mm] and their pixels, in closed form, then refined on the
+//! points \[mm\] and their pixels, in closed form, then refined on the
 //! reprojection error. Allocation-free for any n.
 //!
 //! Paper: V. Lepetit, F. Moreno-Noguer, P. Fua, "EPnP: An Accurate O(n)
@@ -146,7 +146,7 @@ const BETAS_SAME_REL: f64 = 1e-4;
 pub const EPNP_LM_MAX_ITERS: u32 = 50;
 
 /// Refinement stops when an accepted step moves the rotation by at most this
-/// [rad] and the translation by at most this fraction of `‖t‖`.
+/// \[rad\] and the translation by at most this fraction of `‖t‖`.
 pub const EPNP_LM_STEP_TOL: f64 = 1e-10;
 
 /// Refinement stops when a step lowers the cost, or the linear model
@@ -279,9 +279,9 @@ pub struct PnpSolution {
     /// The pose, object to camera.
     pub pose: ObjToCam,
     /// Root mean square of the per-point reprojection distance of `pose`
-    /// [px]: `sqrt(Σ_i ‖π(pose · p_i) − u_i‖² / n)`.
+    /// \[px\]: `sqrt(Σ_i ‖π(pose · p_i) − u_i‖² / n)`.
     pub reprojection_rmse_px: f64,
-    /// The same for the closed-form pose, before refinement [px].
+    /// The same for the closed-form pose, before refinement \[px\].
     pub closed_form_rmse_px: f64,
     /// Whether the points were solved as coplanar (3 control points).
     pub planar: bool,
@@ -291,7 +291,7 @@ pub struct PnpSolution {
 }
 
 /// EPnP followed, by default, by Levenberg-Marquardt refinement: the pose
-/// that maps `p_obj` [mm] onto the pixels `uv` [px] through `k`.
+/// that maps `p_obj` \[mm\] onto the pixels `uv` \[px\] through `k`.
 ///
 /// Allocation-free for any n ≥ 4; see the [module docs](self) for the steps.
 ///
@@ -383,7 +383,7 @@ pub fn epnp(
     Ok(sol)
 }
 
-/// [`epnp`] on the 8 corners of a 3D box [mm] and their pixels [px], in the
+/// [`epnp`] on the 8 corners of a 3D box \[mm\] and their pixels \[px\], in the
 /// corner order of [`crate::bbox`].
 ///
 /// # Example

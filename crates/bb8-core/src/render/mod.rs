@@ -1,5 +1,5 @@
 //! A z-buffered triangle rasteriser into caller-provided buffers: coverage
-//! mask, depth (camera z [mm]), shaded vertex colour and an object id, for a
+//! mask, depth (camera z \[mm\]), shaded vertex colour and an object id, for a
 //! full image or a crop window, with no heap use.
 //!
 //! Pipeline per triangle: object → camera frame (`ObjToCam`), optional
@@ -41,18 +41,18 @@ use self::raster::{Screen, Writes, IN_GUARD, NEAR_OK};
 use self::shade::Shader;
 use crate::{GeomError, Intrinsics, ObjToCam};
 
-/// Default near clipping plane [mm]: bop_toolkit's renderers use
+/// Default near clipping plane \[mm\]: bop_toolkit's renderers use
 /// `clip_near = 10` mm.
 pub const NEAR_PLANE_MM: f64 = 10.0;
 
 /// Default surface colour where a mesh has no vertex colours (light grey).
 pub const DEFAULT_BASE_RGB: [u8; 3] = [200, 200, 200];
 
-/// Largest window side [px]: keeps every pixel inside the guard band.
+/// Largest window side \[px\]: keeps every pixel inside the guard band.
 pub const MAX_WINDOW_PX: usize = 1 << 16;
 
 /// A validated triangle mesh borrowed from the caller: vertex positions in
-/// the object frame [mm], triangles as vertex index triples, and optional
+/// the object frame \[mm\], triangles as vertex index triples, and optional
 /// per-vertex colours (8-bit RGB) and normals (object frame, any length).
 #[derive(Debug, Clone, Copy)]
 pub struct MeshRef<'a> {
@@ -121,7 +121,7 @@ impl<'a> MeshRef<'a> {
         Ok(self)
     }
 
-    /// The vertex positions [mm].
+    /// The vertex positions \[mm\].
     pub fn positions_mm(&self) -> &'a [Point3<f64>] {
         self.positions_mm
     }
@@ -155,7 +155,7 @@ pub enum Culling {
 pub struct RenderConfig {
     /// Face culling (default [`Culling::None`]).
     pub culling: Culling,
-    /// Near clipping plane, camera z [mm] (default [`NEAR_PLANE_MM`]).
+    /// Near clipping plane, camera z \[mm\] (default [`NEAR_PLANE_MM`]).
     pub near_mm: f64,
     /// Lighting for the colour buffer (default [`Lighting::default`]).
     pub lighting: Lighting,
@@ -189,7 +189,7 @@ impl RenderConfig {
         self
     }
 
-    /// Sets the near plane [mm] (finite, > 0).
+    /// Sets the near plane \[mm\] (finite, > 0).
     #[must_use]
     pub fn near_mm(mut self, near_mm: f64) -> Self {
         self.near_mm = near_mm;
@@ -260,7 +260,7 @@ impl<'a> RenderTarget<'a> {
         self
     }
 
-    /// Adds the depth buffer (`width × height`, camera z [mm], 0 = empty).
+    /// Adds the depth buffer (`width × height`, camera z \[mm\], 0 = empty).
     #[must_use]
     pub fn with_depth(mut self, depth_mm: &'a mut [f32]) -> Self {
         self.depth = Some(depth_mm);
@@ -291,12 +291,12 @@ impl<'a> RenderTarget<'a> {
         self
     }
 
-    /// Window width [px].
+    /// Window width \[px\].
     pub fn width(&self) -> usize {
         self.width
     }
 
-    /// Window height [px].
+    /// Window height \[px\].
     pub fn height(&self) -> usize {
         self.height
     }

@@ -15,12 +15,12 @@
 use super::RenderTarget;
 use crate::Intrinsics;
 
-/// Sub-pixel precision of snapped vertices [bits]; Direct3D 11 uses 8.
+/// Sub-pixel precision of snapped vertices \[bits\]; Direct3D 11 uses 8.
 pub const SUBPIXEL_BITS: u32 = 8;
 const SUB: i64 = 1 << SUBPIXEL_BITS;
 const SUB_F: f64 = SUB as f64;
 
-/// Half-size of the guard band [px]: projected vertices must lie within
+/// Half-size of the guard band \[px\]: projected vertices must lie within
 /// ±`GUARD_BAND_PX` of the window origin, so snapped coordinates stay below
 /// 2^28 and edge-function products below 2^59 (no `i64` overflow).
 /// Triangles reaching further are clipped in the camera frame first.
