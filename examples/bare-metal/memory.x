@@ -1,0 +1,6 @@
+/* A typical Cortex-M4F part (e.g. STM32F407): 1 MiB flash, 128 KiB SRAM. */
+MEMORY
+{
+  FLASH : ORIGIN = 0x08000000, LENGTH = 1024K
+  RAM   : ORIGIN = 0x20000000, LENGTH = 128K
+}
