@@ -110,23 +110,45 @@ pub fn color_jitter(rgb: &mut [u8], b: f64, c: f64, s: f64, hue_deg: f64) {
     if n == 0 {
         return;
     }
-    let mean_luma = rgb
+    let mean_luma = (rgb
         .chunks_exact(3)
         .map(|p| luma(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])))
         .sum::<f64>()
-        / n as f64;
+        / n as f64) as f32;
     let (sin_h, cos_h) = hue_deg.to_radians().sin_cos();
+    let (sin_h, cos_h, s, c, b) = (sin_h as f32, cos_h as f32, s as f32, c as f32, b as f32);
+    // The whole YIQ round trip as one 3×3 matrix M = T⁻¹ · diag(c, s·R(h)) · T
+    // plus an offset, applied per pixel in f32.
+    const T: [[f32; 3]; 3] = [
+        [0.299, 0.587, 0.114],
+        [0.596, -0.274, -0.322],
+        [0.211, -0.523, 0.312],
+    ];
+    const T_INV: [[f32; 3]; 3] = [
+        [1.0, 0.956, 0.621],
+        [1.0, -0.272, -0.647],
+        [1.0, -1.106, 1.703],
+    ];
+    let mid = [
+        [c, 0.0, 0.0],
+        [0.0, s * cos_h, -s * sin_h],
+        [0.0, s * sin_h, s * cos_h],
+    ];
+    let mut m = [[0.0f32; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            m[i][j] = (0..3)
+                .map(|k| T_INV[i][k] * (0..3).map(|l| mid[k][l] * T[l][j]).sum::<f32>())
+                .sum();
+        }
+    }
+    // Luma offset (1 − c)·mean + b enters every channel through T⁻¹'s first column (all 1).
+    let off = (1.0 - c) * mean_luma + b + 0.5;
     for p in rgb.chunks_exact_mut(3) {
-        let (r, g, bl) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-        // RGB -> YIQ (NTSC 1953 coefficients).
-        let y = luma(r, g, bl);
-        let i = 0.596 * r - 0.274 * g - 0.322 * bl;
-        let q = 0.211 * r - 0.523 * g + 0.312 * bl;
-        let (i, q) = (s * (i * cos_h - q * sin_h), s * (i * sin_h + q * cos_h));
-        let y = (y - mean_luma) * c + mean_luma + b;
-        p[0] = to_u8(y + 0.956 * i + 0.621 * q);
-        p[1] = to_u8(y - 0.272 * i - 0.647 * q);
-        p[2] = to_u8(y - 1.106 * i + 1.703 * q);
+        let v = [f32::from(p[0]), f32::from(p[1]), f32::from(p[2])];
+        for (i, o) in p.iter_mut().enumerate() {
+            *o = (m[i][0] * v[0] + m[i][1] * v[1] + m[i][2] * v[2] + off).clamp(0.0, 255.0) as u8;
+        }
     }
 }
 
@@ -134,11 +156,6 @@ pub fn color_jitter(rgb: &mut [u8], b: f64, c: f64, s: f64, hue_deg: f64) {
 #[inline]
 fn luma(r: f64, g: f64, b: f64) -> f64 {
     0.299 * r + 0.587 * g + 0.114 * b
-}
-
-#[inline]
-fn to_u8(x: f64) -> u8 {
-    x.round().clamp(0.0, 255.0) as u8
 }
 
 /// Separable Gaussian blur with standard deviation `sigma_px`, kernel radius
@@ -181,7 +198,7 @@ pub fn gaussian_blur(
                 }
             }
             for ch in 0..3 {
-                out[x * 3 + ch] = acc[ch].round().clamp(0.0, 255.0) as u8;
+                out[x * 3 + ch] = (acc[ch] + 0.5).clamp(0.0, 255.0) as u8;
             }
         }
     }
@@ -198,7 +215,7 @@ pub fn gaussian_blur(
             }
             let i = (y * width + x) * 3;
             for ch in 0..3 {
-                rgb[i + ch] = acc[ch].round().clamp(0.0, 255.0) as u8;
+                rgb[i + ch] = (acc[ch] + 0.5).clamp(0.0, 255.0) as u8;
             }
         }
     }
@@ -209,8 +226,9 @@ pub fn add_noise(rgb: &mut [u8], sigma: f64, rng: &mut Pcg32) {
     if sigma <= 0.0 || !sigma.is_finite() {
         return;
     }
+    let sigma = sigma as f32;
     for v in rgb.iter_mut() {
-        *v = to_u8(f64::from(*v) + sigma * rng.normal_fast());
+        *v = (f32::from(*v) + sigma * rng.normal_fast() as f32 + 0.5).clamp(0.0, 255.0) as u8;
     }
 }
 

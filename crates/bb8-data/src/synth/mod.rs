@@ -5,6 +5,7 @@
 pub mod augment;
 pub mod background;
 pub mod lighting;
+pub mod objects;
 pub mod rng;
 pub mod sampler;
 pub mod scene;
@@ -13,6 +14,7 @@ pub mod window;
 pub use augment::{augment, AugmentConfig};
 pub use background::BackgroundBank;
 pub use lighting::{Light, LightConfig};
+pub use objects::{default_occluders, load_bop_objects, object_name};
 pub use rng::Pcg32;
 pub use sampler::{PoseSampler, PoseSamplerConfig, ViewSphere};
 pub use scene::{

@@ -35,6 +35,20 @@ impl Default for WindowRule {
 }
 
 impl WindowRule {
+    /// Sets the net window side [px].
+    #[must_use]
+    pub fn size_px(mut self, size_px: usize) -> Self {
+        self.size_px = size_px;
+        self
+    }
+
+    /// Sets the margin (window side / box side).
+    #[must_use]
+    pub fn margin(mut self, margin: f64) -> Self {
+        self.margin = margin;
+        self
+    }
+
     /// The run-time window for a 2D box (no jitter).
     pub fn window(&self, bbox: &Box2) -> Result<Window, GeomError> {
         window_for_box(bbox, self.margin, self.size_px)

@@ -1,0 +1,56 @@
+//! Synthetic training data speed (issue: windows of 128×128 at ≥ 500 per
+//! second per core, full frames at ≥ 50 per second per core).
+//!
+//! `cargo bench -p bb8-benches --bench synth`
+
+use std::path::Path;
+
+use bb8_data::synth::{default_occluders, load_bop_objects, BackgroundBank, SceneConfig, SceneGenerator, WindowRule};
+use criterion::{criterion_group, criterion_main, Criterion};
+
+fn generator(window_px: usize) -> SceneGenerator {
+    let assets = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets");
+    let models = assets.join("lmo/models");
+    let objects = load_bop_objects(&models, Some(&[1, 5, 6, 8, 9, 10, 11, 12])).expect("LM-O models");
+    let occluders = default_occluders(&assets, &models, &[1]).expect("occluders");
+    let backgrounds = BackgroundBank::load_dir(&assets.join("backgrounds")).expect("backgrounds");
+    let rule = WindowRule::default().size_px(window_px);
+    SceneGenerator::new(objects, occluders, backgrounds, SceneConfig::lmo().window(rule)).expect("generator")
+}
+
+fn bench(c: &mut Criterion) {
+    let mut group = c.benchmark_group("synth");
+    for px in [64usize, 128] {
+        let g = generator(px);
+        let mut i = 0u64;
+        group.bench_function(format!("window_{px}x{px}/ape"), |b| {
+            b.iter(|| {
+                i += 1;
+                g.window(7, i, 0).expect("window")
+            })
+        });
+    }
+    let g = generator(64);
+    let mut i = 0u64;
+    group.bench_function("frame_640x480/8_objects", |b| {
+        b.iter(|| {
+            i += 1;
+            g.frame(7, i, &[0, 1, 2, 3, 4, 5, 6, 7]).expect("frame")
+        })
+    });
+    let mut i = 0u64;
+    group.bench_function("frame_640x480/1_object", |b| {
+        b.iter(|| {
+            i += 1;
+            g.frame(7, i, &[0]).expect("frame")
+        })
+    });
+    group.finish();
+}
+
+criterion_group! {
+    name = synth;
+    config = Criterion::default().sample_size(30);
+    targets = bench
+}
+criterion_main!(synth);
