@@ -159,8 +159,8 @@ pub fn cluster_vertices(mesh: &Mesh, cell_mm: f64) -> Mesh {
             e.0[a] += p[a];
         }
         if let Some(col) = mesh.colors_rgb.as_ref().and_then(|cs| cs.get(i)) {
-            for a in 0..3 {
-                e.1[a] += f64::from(col[a]);
+            for (acc, v) in e.1.iter_mut().zip(col) {
+                *acc += f64::from(*v);
             }
         }
         e.2 += 1;
