@@ -482,6 +482,18 @@ impl SceneGenerator {
         self.window_with(&mut rng, obj_index, true)
     }
 
+    /// An unmirrored window sample of object `obj_index`, as the range
+    /// classifier sees it at run time (its target is `range`).
+    pub fn classifier_window(
+        &self,
+        seed: u64,
+        index: u64,
+        obj_index: usize,
+    ) -> Result<WindowSample, GeomError> {
+        let mut rng = Self::rng(seed, index, 4);
+        self.window_with(&mut rng, obj_index, false)
+    }
+
     /// A refiner sample of object `obj_index`: the window (unmirrored) and
     /// the renderings of a pose perturbed by up to `p`.
     pub fn refiner(
