@@ -103,7 +103,7 @@ pub fn symmetry_of(
     best.map(|(_, s)| s).ok_or(bb8_core::GeomError::BadSymmetry)
 }
 
-/// Mean distance [mm] from reflected sample vertices to their nearest vertex.
+/// Mean distance \[mm\] from reflected sample vertices to their nearest vertex.
 pub fn mirror_error_mm(mesh: &Mesh, plane: MirrorPlane) -> f64 {
     let v = &mesh.positions_mm;
     if v.is_empty() {

@@ -15,7 +15,7 @@ use super::rng::Pcg32;
 pub struct WindowRule {
     /// Window side / largest side of the object's 2D box.
     pub margin: f64,
-    /// Side of the resampled window [px].
+    /// Side of the resampled window \[px\].
     pub size_px: usize,
     /// Scale jitter range: the box is scaled by s ∈ [lo, hi] (paper: 0.8–1.2).
     pub scale_jitter: (f64, f64),
@@ -35,7 +35,7 @@ impl Default for WindowRule {
 }
 
 impl WindowRule {
-    /// Sets the net window side [px].
+    /// Sets the net window side \[px\].
     #[must_use]
     pub fn size_px(mut self, size_px: usize) -> Self {
         self.size_px = size_px;
