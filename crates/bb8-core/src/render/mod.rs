@@ -437,15 +437,15 @@ pub fn render(
     // The scratch is moved out while the triangles borrow the target.
     let stats = match target.vertex_scratch.take() {
         Some(scratch) => {
-            for (out, p) in scratch.iter_mut().zip(mesh.positions_mm) {
-                *out = frame.vertex(p);
+            for (i, (out, p)) in scratch.iter_mut().zip(mesh.positions_mm).enumerate() {
+                *out = frame.vertex(i, p);
             }
             let stats = frame.triangles(target, |i| scratch.get(i).copied());
             target.vertex_scratch = Some(scratch);
             stats
         }
         None => frame.triangles(target, |i| {
-            mesh.positions_mm.get(i).map(|p| frame.vertex(p))
+            mesh.positions_mm.get(i).map(|p| frame.vertex(i, p))
         }),
     };
     Ok(stats)
@@ -469,21 +469,41 @@ impl Frame<'_, '_> {
         self.r * p.coords + self.t
     }
 
-    /// The vertex stage: camera transform, near test, projection.
+    /// The vertex stage of vertex `i` at `p`: camera transform, near test,
+    /// projection, and shading when the mesh has vertex normals.
     #[inline]
-    fn vertex(&self, p: &Point3<f64>) -> VertexScratch {
+    fn vertex(&self, i: usize, p: &Point3<f64>) -> VertexScratch {
         let c = self.to_cam(p);
         if c.z < self.cfg.near_mm {
             return VertexScratch::default();
         }
         let (s, inside) = raster::project(self.k, &[c.x, c.y, c.z]);
+        let mut rgb = [0.0; 3];
+        if let (true, Some(n)) = (self.shade, self.mesh.normals.and_then(|ns| ns.get(i))) {
+            rgb = self.shade_vertex(i, &(self.r * n), &c);
+        }
         VertexScratch {
             s,
             flags: NEAR_OK | if inside { IN_GUARD } else { 0 },
+            rgb,
         }
     }
 
-    /// Shaded colours of a triangle's vertices.
+    /// Shaded colour of vertex `i` with camera-frame normal `n_cam` at
+    /// `c`, kept in f32 (as in the vertex scratch) so that every path
+    /// gives the same pixels.
+    #[inline]
+    fn shade_vertex(&self, i: usize, n_cam: &Vector3<f64>, c: &Vector3<f64>) -> [f32; 3] {
+        let base = self
+            .mesh
+            .colors_rgb
+            .and_then(|cs| cs.get(i).copied())
+            .unwrap_or(self.cfg.base_rgb);
+        self.shader.shade(base, n_cam, c).map(|v| v as f32)
+    }
+
+    /// Shaded colours of a triangle's vertices (camera positions `c`): the
+    /// vertex normals, or the face normal for a mesh without normals.
     fn shade_tri(&self, tri: &[u32; 3], c: &[Vector3<f64>; 3]) -> [[f64; 3]; 3] {
         let mut rgb = [[0.0; 3]; 3];
         if !self.shade {
@@ -492,16 +512,11 @@ impl Frame<'_, '_> {
         let face_n = (c[1] - c[0]).cross(&(c[2] - c[0]));
         for (k_v, out) in rgb.iter_mut().enumerate() {
             let idx = tri[k_v] as usize;
-            let base = self
-                .mesh
-                .colors_rgb
-                .and_then(|cs| cs.get(idx).copied())
-                .unwrap_or(self.cfg.base_rgb);
             let n_cam = match self.mesh.normals.and_then(|ns| ns.get(idx)) {
                 Some(n) => self.r * n,
                 None => face_n,
             };
-            *out = self.shader.shade(base, &n_cam, &c[k_v]);
+            *out = self.shade_vertex(idx, &n_cam, &c[k_v]).map(f64::from);
         }
         rgb
     }
@@ -547,7 +562,10 @@ impl Frame<'_, '_> {
                     continue;
                 }
                 if let Some(setup) = raster::setup(s, area, width, height) {
-                    let rgb = if self.shade {
+                    let rgb = if self.shade && self.mesh.normals.is_some() {
+                        // Shaded in the vertex stage.
+                        [a.rgb, b.rgb, c.rgb].map(|v| v.map(f64::from))
+                    } else if self.shade {
                         let cam = tri.map(|i| positions.get(i as usize).map(|p| self.to_cam(p)));
                         let [Some(c0), Some(c1), Some(c2)] = cam else {
                             continue;

@@ -89,6 +89,9 @@ pub(crate) const IN_GUARD: u8 = 2;
 pub struct VertexScratch {
     pub(crate) s: Screen,
     pub(crate) flags: u8,
+    /// Shaded colour (0–255 floats), when the mesh has vertex normals and
+    /// colour is rendered.
+    pub(crate) rgb: [f32; 3],
 }
 
 /// Twice the signed screen area of a projected triangle [1/SUB² px²]:
