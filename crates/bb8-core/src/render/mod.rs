@@ -432,23 +432,12 @@ pub fn render(
             mask_value: cfg.mask_value,
             object_id: cfg.object_id,
         },
-        shade: target.rgb.is_some(),
     };
-    // The scratch is moved out while the triangles borrow the target.
-    let stats = match target.vertex_scratch.take() {
-        Some(scratch) => {
-            for (i, (out, p)) in scratch.iter_mut().zip(mesh.positions_mm).enumerate() {
-                *out = frame.vertex(i, p);
-            }
-            let stats = frame.triangles(target, |i| scratch.get(i).copied());
-            target.vertex_scratch = Some(scratch);
-            stats
-        }
-        None => frame.triangles(target, |i| {
-            mesh.positions_mm.get(i).map(|p| frame.vertex(i, p))
-        }),
-    };
-    Ok(stats)
+    Ok(if target.rgb.is_some() {
+        frame.run::<true>(target)
+    } else {
+        frame.run::<false>(target)
+    })
 }
 
 /// Everything fixed during one render call.
@@ -460,10 +449,28 @@ struct Frame<'m, 'c> {
     cfg: &'c RenderConfig,
     shader: Shader,
     writes: Writes,
-    shade: bool,
 }
 
 impl Frame<'_, '_> {
+    /// Both stages; `SHADE`: the target has a colour buffer.
+    fn run<const SHADE: bool>(&self, target: &mut RenderTarget<'_>) -> RenderStats {
+        let mesh = self.mesh;
+        // The scratch is moved out while the triangles borrow the target.
+        match target.vertex_scratch.take() {
+            Some(scratch) => {
+                for (i, (out, p)) in scratch.iter_mut().zip(mesh.positions_mm).enumerate() {
+                    *out = self.vertex::<SHADE>(i, p);
+                }
+                let stats = self.triangles::<SHADE>(target, |i| scratch.get(i).copied());
+                target.vertex_scratch = Some(scratch);
+                stats
+            }
+            None => self.triangles::<SHADE>(target, |i| {
+                mesh.positions_mm.get(i).map(|p| self.vertex::<SHADE>(i, p))
+            }),
+        }
+    }
+
     #[inline]
     fn to_cam(&self, p: &Point3<f64>) -> Vector3<f64> {
         self.r * p.coords + self.t
@@ -472,14 +479,14 @@ impl Frame<'_, '_> {
     /// The vertex stage of vertex `i` at `p`: camera transform, near test,
     /// projection, and shading when the mesh has vertex normals.
     #[inline]
-    fn vertex(&self, i: usize, p: &Point3<f64>) -> VertexScratch {
+    fn vertex<const SHADE: bool>(&self, i: usize, p: &Point3<f64>) -> VertexScratch {
         let c = self.to_cam(p);
         if c.z < self.cfg.near_mm {
             return VertexScratch::default();
         }
         let (s, inside) = raster::project(self.k, &[c.x, c.y, c.z]);
         let mut rgb = [0.0; 3];
-        if let (true, Some(n)) = (self.shade, self.mesh.normals.and_then(|ns| ns.get(i))) {
+        if let (true, Some(n)) = (SHADE, self.mesh.normals.and_then(|ns| ns.get(i))) {
             rgb = self.shade_vertex(i, &(self.r * n), &c);
         }
         VertexScratch {
@@ -504,9 +511,9 @@ impl Frame<'_, '_> {
 
     /// Shaded colours of a triangle's vertices (camera positions `c`): the
     /// vertex normals, or the face normal for a mesh without normals.
-    fn shade_tri(&self, tri: &[u32; 3], c: &[Vector3<f64>; 3]) -> [[f64; 3]; 3] {
+    fn shade_tri<const SHADE: bool>(&self, tri: &[u32; 3], c: &[Vector3<f64>; 3]) -> [[f64; 3]; 3] {
         let mut rgb = [[0.0; 3]; 3];
-        if !self.shade {
+        if !SHADE {
             return rgb;
         }
         let face_n = (c[1] - c[0]).cross(&(c[2] - c[0]));
@@ -522,7 +529,7 @@ impl Frame<'_, '_> {
     }
 
     /// The triangle stage, with vertex `i`'s stage result from `vert`.
-    fn triangles(
+    fn triangles<const SHADE: bool>(
         &self,
         target: &mut RenderTarget<'_>,
         vert: impl Fn(usize) -> Option<VertexScratch>,
@@ -562,15 +569,15 @@ impl Frame<'_, '_> {
                     continue;
                 }
                 if let Some(setup) = raster::setup(s, area, width, height) {
-                    let rgb = if self.shade && self.mesh.normals.is_some() {
+                    let rgb = if SHADE && self.mesh.normals.is_some() {
                         // Shaded in the vertex stage.
                         [a.rgb, b.rgb, c.rgb].map(|v| v.map(f64::from))
-                    } else if self.shade {
+                    } else if SHADE {
                         let cam = tri.map(|i| positions.get(i as usize).map(|p| self.to_cam(p)));
                         let [Some(c0), Some(c1), Some(c2)] = cam else {
                             continue;
                         };
-                        self.shade_tri(tri, &[c0, c1, c2])
+                        self.shade_tri::<SHADE>(tri, &[c0, c1, c2])
                     } else {
                         [[0.0; 3]; 3]
                     };
@@ -579,14 +586,14 @@ impl Frame<'_, '_> {
                 }
                 continue;
             }
-            self.clipped_triangle(target, tri, all & NEAR_OK != 0, &mut stats);
+            self.clipped_triangle::<SHADE>(target, tri, all & NEAR_OK != 0, &mut stats);
         }
         stats
     }
 
     /// A triangle cut by the near plane or reaching past the guard band:
     /// clipped in the camera frame, then the convex remainder as a fan.
-    fn clipped_triangle(
+    fn clipped_triangle<const SHADE: bool>(
         &self,
         target: &mut RenderTarget<'_>,
         tri: &[u32; 3],
@@ -608,7 +615,7 @@ impl Frame<'_, '_> {
             }
         }
         stats.clipped += 1;
-        let rgb = self.shade_tri(tri, &c);
+        let rgb = self.shade_tri::<SHADE>(tri, &c);
         let v: [CamVertex; 3] = core::array::from_fn(|i| CamVertex {
             p: [c[i].x, c[i].y, c[i].z],
             rgb: rgb[i],
