@@ -1,0 +1,424 @@
+//! 2D convolution on CPU as im2col + GEMM, forward and backward, as candle custom ops.
+//!
+//! Forward, per chunk of images or output rows that fits L2 (`geom::COL_CHUNK_ELEMS`):
+//! `col = im2col(x)`, `y[g] = W[g] · col[g]`. The output comes out of the GEMM in NCHW order.
+//! Backward: `dW[g] = Σ dY[g] · col[g]ᵀ` and `dX = col2im(W[g]ᵀ · dY[g])`, both GEMMs, instead of
+//! candle's direct-loop `conv_transpose2d` for the input gradient.
+//!
+//! Threads: im2col and col2im run on the calling thread; the GEMMs use candle's matmul, which
+//! threads by `RAYON_NUM_THREADS` (one thread when it is 1). f32 and f64 run here; other dtypes
+//! and non-CPU devices fall back to candle's own `conv2d`, so the API is the same everywhere.
+//!
+//! Known limitations: no second-order gradients (the backward ops have no backward); the
+//! weight gradient recomputes im2col of the input rather than storing it.
+
+use candle_core::backend::BackendStorage;
+use candle_core::{bail, CpuStorage, CustomOp2, DType, Layout, Result, Shape, Tensor};
+
+use super::geom::{Chunk, ConvGeom};
+use super::im2col::{col2im, im2col};
+use super::params::ConvParams;
+use super::scratch::{Scratch, Slot};
+use super::strided::{contiguous, layout, matmul, View4};
+
+/// 2D convolution of `x` `[n, c_in, h, w]` with `w` `[c_out, c_in / groups, kh, kw]` (no bias),
+/// giving `[n, c_out, h_out, w_out]`; differentiable in both arguments.
+///
+/// Same result as `x.conv2d(w, padding, stride, dilation, groups)` up to f32 rounding.
+pub fn conv2d(x: &Tensor, w: &Tensor, cfg: ConvParams) -> Result<Tensor> {
+    let fast_dtype = matches!(x.dtype(), DType::F32 | DType::F64);
+    if !x.device().is_cpu() || !fast_dtype {
+        return x.conv2d(
+            w,
+            cfg.padding_px,
+            cfg.stride_px,
+            cfg.dilation_px,
+            cfg.groups,
+        );
+    }
+    x.apply_op2(w, Conv2dOp { params: cfg })
+}
+
+/// Runs `f::<T>` for the dtype shared by two CPU storages (f32 or f64).
+macro_rules! dispatch {
+    ($name:expr, $s1:expr, $s2:expr, $f:ident ( $($arg:expr),* )) => {
+        match ($s1, $s2) {
+            (CpuStorage::F32(_), CpuStorage::F32(_)) => $f::<f32>($($arg),*),
+            (CpuStorage::F64(_), CpuStorage::F64(_)) => $f::<f64>($($arg),*),
+            (a, b) => bail!("{}: f32 or f64 operands of one dtype expected, got {:?} and {:?}",
+                            $name, a.dtype(), b.dtype()),
+        }
+    };
+}
+
+/// Forward op: `(x, w) → y`.
+#[derive(Debug, Clone, Copy)]
+struct Conv2dOp {
+    params: ConvParams,
+}
+
+impl CustomOp2 for Conv2dOp {
+    fn name(&self) -> &'static str {
+        "bb8-conv2d"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let g = ConvGeom::new(l1.dims(), l2.dims(), &self.params)?;
+        let y = dispatch!(self.name(), s1, s2, forward(&g, s1, l1, s2, l2))?;
+        Ok((y, Shape::from(g.out_dims().to_vec())))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _y: &Tensor,
+        dy: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let dy = dy.contiguous()?;
+        let x_dims = x.dims4()?;
+        let w_dims = w.dims4()?;
+        // An input with no history (the image) needs no gradient: skip the larger GEMM.
+        let dx = if x.track_op() {
+            let op = ConvInputGrad {
+                params: self.params,
+                x_dims: [x_dims.0, x_dims.1, x_dims.2, x_dims.3],
+            };
+            Some(dy.apply_op2_no_bwd(w, &op)?)
+        } else {
+            None
+        };
+        let dw = if w.track_op() {
+            let op = ConvWeightGrad {
+                params: self.params,
+                w_dims: [w_dims.0, w_dims.1, w_dims.2, w_dims.3],
+            };
+            Some(x.apply_op2_no_bwd(&dy, &op)?)
+        } else {
+            None
+        };
+        Ok((dx, dw))
+    }
+}
+
+/// Layout of group `grp` of the contiguous weight at `w_off` as a `[nb, c_out_g, k_g]`
+/// matrix broadcast over `nb` images; `transposed` gives `[nb, k_g, c_out_g]` instead.
+fn weight_layout(g: &ConvGeom, w_off: usize, grp: usize, nb: usize, transposed: bool) -> Layout {
+    let (m, k) = (g.c_out_g(), g.k_g());
+    let off = w_off + grp * m * k;
+    if transposed {
+        layout(&[nb, k, m], &[0, 1, k], off)
+    } else {
+        layout(&[nb, m, k], &[0, k, 1], off)
+    }
+}
+
+/// Copies a `[nb, rows, pixels]` GEMM result into channel rows `ch0..ch0 + rows` and output
+/// pixels `px0..px0 + pixels` of images `n0..n0 + nb` of a `[n, chans, plane]` buffer.
+fn scatter_rows<T: Copy>(
+    src: &[T],
+    nb: usize,
+    rows: usize,
+    pixels: usize,
+    dst: &mut [T],
+    chans: usize,
+    plane: usize,
+    (n0, ch0, px0): (usize, usize, usize),
+) {
+    for (i, img) in src.chunks_exact(rows * pixels).take(nb).enumerate() {
+        for (r, row) in img.chunks_exact(pixels).enumerate() {
+            let at = ((n0 + i) * chans + ch0 + r) * plane + px0;
+            dst[at..at + pixels].copy_from_slice(row);
+        }
+    }
+}
+
+fn forward<T: Scratch>(
+    g: &ConvGeom,
+    xs: &CpuStorage,
+    xl: &Layout,
+    ws: &CpuStorage,
+    wl: &Layout,
+) -> Result<CpuStorage> {
+    let x = View4::<T>::new(xs, xl)?;
+    let (ws, w_off) = contiguous::<T>(ws, wl)?;
+    let (p, m) = (g.p_out(), g.c_out_g());
+    if g.n == 0 {
+        return Ok(T::to_cpu_storage_owned(Vec::new()));
+    }
+
+    // 1×1, stride 1, no padding: each image is already its column matrix.
+    if g.is_pointwise() && x.planes_contiguous() {
+        let mut y = Vec::new();
+        for grp in 0..g.groups {
+            let rl = layout(
+                &[g.n, g.c_in_g(), p],
+                &[x.stride[0], x.stride[1], 1],
+                x.offset + grp * g.c_in_g() * x.stride[1],
+            );
+            let yg = matmul::<T>(&ws, &weight_layout(g, w_off, grp, g.n, false), xs, &rl)?;
+            if g.groups == 1 {
+                return Ok(T::to_cpu_storage_owned(yg));
+            }
+            y.resize(g.n * g.c_out * p, T::from_f64(0.0));
+            scatter_rows(&yg, g.n, m, p, &mut y, g.c_out, p, (0, grp * m, 0));
+        }
+        return Ok(T::to_cpu_storage_owned(y));
+    }
+
+    let k_all = g.c_in * g.kh * g.kw;
+    let chunks = g.chunks(k_all);
+    let single = chunks.len() == 1 && g.groups == 1;
+    let mut y = if single {
+        Vec::new()
+    } else {
+        vec![T::from_f64(0.0); g.n * g.c_out * p]
+    };
+    let col_len = chunks
+        .iter()
+        .map(|c| c.nb * k_all * c.pixels(g))
+        .max()
+        .unwrap_or(0);
+    let mut col = T::take_len(Slot::Col, col_len);
+    for c in &chunks {
+        let pt = c.pixels(g);
+        for i in 0..c.nb {
+            let block = &mut col[i * k_all * pt..(i + 1) * k_all * pt];
+            im2col(&x, g, c.n0 + i, 0..g.c_in, c.oh0..c.oh1, block, pt);
+        }
+        let col_s = T::to_cpu_storage_owned(col);
+        for grp in 0..g.groups {
+            let rl = layout(
+                &[c.nb, g.k_g(), pt],
+                &[k_all * pt, pt, 1],
+                grp * g.k_g() * pt,
+            );
+            let yg = matmul::<T>(&ws, &weight_layout(g, w_off, grp, c.nb, false), &col_s, &rl)?;
+            if single {
+                T::give(Slot::Col, T::cpu_storage_data(col_s)?);
+                return Ok(T::to_cpu_storage_owned(yg));
+            }
+            scatter_rows(
+                &yg,
+                c.nb,
+                m,
+                pt,
+                &mut y,
+                g.c_out,
+                p,
+                (c.n0, grp * m, c.oh0 * g.w_out),
+            );
+        }
+        col = T::cpu_storage_data(col_s)?;
+    }
+    T::give(Slot::Col, col);
+    Ok(T::to_cpu_storage_owned(y))
+}
+
+/// Input-gradient op: `(dy, w) → dx = col2im(Wᵀ · dY)`; `dy` must be contiguous.
+#[derive(Debug, Clone, Copy)]
+struct ConvInputGrad {
+    params: ConvParams,
+    x_dims: [usize; 4],
+}
+
+impl CustomOp2 for ConvInputGrad {
+    fn name(&self) -> &'static str {
+        "bb8-conv2d-input-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let g = ConvGeom::new(&self.x_dims, l2.dims(), &self.params)?;
+        check_grad_layout(&g, l1)?;
+        let dx = dispatch!(self.name(), s1, s2, input_grad(&g, s1, l1, s2, l2))?;
+        Ok((dx, Shape::from(self.x_dims.to_vec())))
+    }
+}
+
+/// Fails unless `dy` is a contiguous `[n, c_out, h_out, w_out]` tensor.
+fn check_grad_layout(g: &ConvGeom, dyl: &Layout) -> Result<()> {
+    if dyl.dims() != g.out_dims() || !dyl.is_contiguous() {
+        bail!(
+            "conv2d backward: gradient must be contiguous {:?}, got {:?} / {:?}",
+            g.out_dims(),
+            dyl.dims(),
+            dyl.stride()
+        )
+    }
+    Ok(())
+}
+
+fn input_grad<T: Scratch>(
+    g: &ConvGeom,
+    dys: &CpuStorage,
+    dyl: &Layout,
+    ws: &CpuStorage,
+    wl: &Layout,
+) -> Result<CpuStorage> {
+    let (ws, w_off) = contiguous::<T>(ws, wl)?;
+    let (p, m, k) = (g.p_out(), g.c_out_g(), g.k_g());
+    let dy_off = dyl.start_offset();
+    let dy_layout = |c: &Chunk, grp: usize| {
+        let off = dy_off + (c.n0 * g.c_out + grp * m) * p + c.oh0 * g.w_out;
+        layout(&[c.nb, m, c.pixels(g)], &[g.c_out * p, p, 1], off)
+    };
+    let mut dx = vec![T::from_f64(0.0); g.n * g.c_in * g.p_in()];
+    if g.n == 0 {
+        return Ok(T::to_cpu_storage_owned(dx));
+    }
+
+    // 1×1, stride 1, no padding: dX[g] = W[g]ᵀ · dY[g] is already the input gradient.
+    if g.is_pointwise() {
+        let all = Chunk {
+            n0: 0,
+            nb: g.n,
+            oh0: 0,
+            oh1: g.h_out,
+        };
+        for grp in 0..g.groups {
+            let dxg = matmul::<T>(
+                &ws,
+                &weight_layout(g, w_off, grp, g.n, true),
+                dys,
+                &dy_layout(&all, grp),
+            )?;
+            if g.groups == 1 {
+                return Ok(T::to_cpu_storage_owned(dxg));
+            }
+            scatter_rows(
+                &dxg,
+                g.n,
+                g.c_in_g(),
+                p,
+                &mut dx,
+                g.c_in,
+                p,
+                (0, grp * g.c_in_g(), 0),
+            );
+        }
+        return Ok(T::to_cpu_storage_owned(dx));
+    }
+
+    for c in &g.chunks(k) {
+        let pt = c.pixels(g);
+        for grp in 0..g.groups {
+            let dcol = matmul::<T>(
+                &ws,
+                &weight_layout(g, w_off, grp, c.nb, true),
+                dys,
+                &dy_layout(c, grp),
+            )?;
+            let chans = grp * g.c_in_g()..(grp + 1) * g.c_in_g();
+            for (i, block) in dcol.chunks_exact(k * pt).enumerate() {
+                col2im(block, pt, g, c.n0 + i, chans.clone(), c.oh0..c.oh1, &mut dx);
+            }
+        }
+    }
+    Ok(T::to_cpu_storage_owned(dx))
+}
+
+/// Weight-gradient op: `(x, dy) → dW[g] = Σ dY[g] · col[g]ᵀ`; `dy` must be contiguous.
+#[derive(Debug, Clone, Copy)]
+struct ConvWeightGrad {
+    params: ConvParams,
+    w_dims: [usize; 4],
+}
+
+impl CustomOp2 for ConvWeightGrad {
+    fn name(&self) -> &'static str {
+        "bb8-conv2d-weight-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let g = ConvGeom::new(l1.dims(), &self.w_dims, &self.params)?;
+        check_grad_layout(&g, l2)?;
+        let dw = dispatch!(self.name(), s1, s2, weight_grad(&g, s1, l1, s2, l2))?;
+        Ok((dw, Shape::from(self.w_dims.to_vec())))
+    }
+}
+
+fn weight_grad<T: Scratch>(
+    g: &ConvGeom,
+    xs: &CpuStorage,
+    xl: &Layout,
+    dys: &CpuStorage,
+    dyl: &Layout,
+) -> Result<CpuStorage> {
+    let x = View4::<T>::new(xs, xl)?;
+    let dy = T::cpu_storage_as_slice(dys)?;
+    let (p, m, k) = (g.p_out(), g.c_out_g(), g.k_g());
+    let k_all = g.c_in * g.kh * g.kw;
+    let dy_off = dyl.start_offset();
+    let mut dw = vec![T::from_f64(0.0); g.c_out * k];
+
+    // The reduction runs over the pixels of all images in a chunk: col is `[k_all, nb * pt]`
+    // and the chunk's dY is gathered into `[c_out, nb * pt]` to match.
+    let chunks = g.chunks(k_all);
+    let max_cols = chunks.iter().map(|c| c.nb * c.pixels(g)).max().unwrap_or(0);
+    let mut col = T::take_len(Slot::Col, k_all * max_cols);
+    let mut dyb = T::take(Slot::Grad);
+    for c in &chunks {
+        let pt = c.pixels(g);
+        let ld = c.nb * pt;
+        for i in 0..c.nb {
+            im2col(
+                &x,
+                g,
+                c.n0 + i,
+                0..g.c_in,
+                c.oh0..c.oh1,
+                &mut col[i * pt..],
+                ld,
+            );
+        }
+        // dY rows for this chunk: one image with all its rows is a strided view, otherwise gather.
+        let (dy_s, dy_base, dy_ld) = if c.nb == 1 {
+            let off = dy_off + c.n0 * g.c_out * p + c.oh0 * g.w_out;
+            (std::borrow::Cow::Borrowed(dys), off, p)
+        } else {
+            dyb.clear();
+            for o in 0..g.c_out {
+                for i in 0..c.nb {
+                    let at = dy_off + ((c.n0 + i) * g.c_out + o) * p;
+                    dyb.extend_from_slice(&dy[at..at + p]);
+                }
+            }
+            let owned = T::to_cpu_storage_owned(std::mem::take(&mut dyb));
+            (std::borrow::Cow::Owned(owned), 0, ld)
+        };
+        let col_s = T::to_cpu_storage_owned(col);
+        for grp in 0..g.groups {
+            let ll = layout(&[1, m, ld], &[0, dy_ld, 1], dy_base + grp * m * dy_ld);
+            let rl = layout(&[1, ld, k], &[0, 1, ld], grp * k * ld);
+            let part = matmul::<T>(&dy_s, &ll, &col_s, &rl)?;
+            for (d, &s) in dw[grp * m * k..(grp + 1) * m * k].iter_mut().zip(&part) {
+                *d += s;
+            }
+        }
+        col = T::cpu_storage_data(col_s)?;
+        if let std::borrow::Cow::Owned(s) = dy_s {
+            dyb = T::cpu_storage_data(s)?;
+        }
+    }
+    T::give(Slot::Col, col);
+    T::give(Slot::Grad, dyb);
+    Ok(T::to_cpu_storage_owned(dw))
+}

@@ -1,0 +1,20 @@
+//! Fast, gradient-correct CPU tensor ops for small CNNs at batch 1, on top of candle.
+//!
+//! - [`conv2d`] / [`Conv2dLayer`]: im2col + GEMM convolution with a GEMM backward
+//!   (candle 0.11.1's input gradient is a direct loop).
+//! - [`max_pool2x2`], [`upsample_nearest2x`]: replacements for candle ops whose gradients are
+//!   wrong (shared/notes/candle-cpu.md §1.2).
+
+mod conv;
+mod conv_layer;
+mod geom;
+mod im2col;
+mod params;
+mod pool;
+mod scratch;
+mod strided;
+
+pub use conv::conv2d;
+pub use conv_layer::Conv2dLayer;
+pub use params::ConvParams;
+pub use pool::{max_pool2x2, upsample_nearest2x};
