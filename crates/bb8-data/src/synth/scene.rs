@@ -714,7 +714,8 @@ fn to_lighting(l: &super::lighting::Light) -> Lighting {
     Lighting::new(l.dir_cam, l.ambient_rgb, l.diffuse_rgb)
 }
 
-/// BOP `[x, y, w, h]` box of the pixels where `hit(i)`, or −1s when none.
+/// BOP `[x, y, w, h]` box of the pixels where `hit(i)`, or −1s when none;
+/// like bop_toolkit's `calc_2d_bbox`, `w = x_max − x_min` (no +1).
 fn pixel_box(w: usize, h: usize, hit: impl Fn(usize) -> bool) -> [i32; 4] {
     let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
     for y in 0..h {
