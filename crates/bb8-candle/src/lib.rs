@@ -3,4 +3,16 @@
 //! Tensors, nets and weights for bb8 on [candle](https://github.com/huggingface/candle).
 #![warn(missing_docs)]
 
+pub mod error;
+pub mod nets;
 pub mod ops;
+pub mod pipeline;
+pub mod preprocess;
+pub mod weights;
+
+pub use error::{Error, Result};
+pub use pipeline::{Bb8, Estimate, EstimateOptions, StageTimings};
+pub use preprocess::ImageRgb8;
+
+/// Re-export of the geometry crate.
+pub use bb8_core;

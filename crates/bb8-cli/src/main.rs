@@ -12,6 +12,7 @@
 mod error;
 mod score;
 mod synth;
+mod train;
 mod table;
 
 use std::io::Write;
@@ -53,6 +54,8 @@ enum Command {
     Score(score::ScoreArgs),
     /// Render a synthetic training set from object meshes, in BOP layout, with a contact sheet
     Synth(synth::SynthArgs),
+    /// Train every net for some objects from their meshes, on synthetic renders; writes a weights file
+    Train(train::TrainArgs),
 }
 
 /// Runs one subcommand, writing its report to `out`.
@@ -60,6 +63,7 @@ fn dispatch(command: &Command, out: &mut dyn Write) -> Result<(), CliError> {
     match command {
         Command::Score(args) => score::run(args, out),
         Command::Synth(args) => synth::run(args, out),
+        Command::Train(args) => train::run(args, out),
     }
 }
 

@@ -1,0 +1,9 @@
+//! The nets of BB8, compact single-object presets with multi-object heads.
+
+pub mod seg;
+pub mod trunk;
+pub mod window_net;
+
+pub use seg::{SegNet, SegNetConfig};
+pub use trunk::{ConvSpec, Trunk};
+pub use window_net::{WindowNet, WindowNetConfig, WindowNetKind};

@@ -1,0 +1,404 @@
+//! The BB8 run-time pipeline (paper §3): RGB image + intrinsics → 6D poses.
+//!
+//! ```text
+//! frame ─► resize 512×384 ─► coarse f¹ ─► τ₁ ─► largest component (32×24)
+//!       ─► fine f² on the active cells' region ─► τ₂ ─► largest component (64×48)
+//!       ─► centroid, box ─► window W ─► [classifier k: range, mirror W]
+//!       ─► corner net g ─► [un-mirror] ─► EPnP + refinement ─► [π for r3/r4]
+//! ```
+//!
+//! Weights are loaded once; per frame, nothing is read from disk.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use bb8_core::components::{
+    label_components, threshold, Component, Connectivity, GridSize, COARSE_CELL_PX, FINE_CELL_PX,
+};
+use bb8_core::nalgebra::Point2;
+use bb8_core::resample::{resample_rgb8, ResampleSpec};
+use bb8_core::symmetry::PoseRange;
+use bb8_core::window::Window;
+use bb8_core::{epnp_corners, Box2, Corners2, Corners3, EpnpConfig, Intrinsics, ObjToCam, Symmetry};
+use candle_core::{Module, Tensor, D};
+
+use crate::nets::{SegNet, WindowNet};
+use crate::preprocess::{rgb8_to_tensor, ImageRgb8};
+use crate::weights::{NetConfig, NetRole, ObjectInfo, WeightsFile, WeightsMeta};
+use crate::{Error, Result};
+
+/// Fine-net context around the active coarse cells [px at 512×384]: one
+/// coarse cell on each side, so the fine net's receptive field sees past the
+/// object's edge.
+pub const FINE_CONTEXT_PX: usize = COARSE_CELL_PX;
+
+/// One object the set knows, with what run time derives from its metadata.
+#[derive(Debug, Clone)]
+struct ObjectState {
+    info: ObjectInfo,
+    corners_obj: Corners3,
+    symmetry: Symmetry,
+}
+
+/// Wall time of each stage [s].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StageTimings {
+    /// Resize to the segmentation input and normalise (shared by all objects).
+    pub resize_s: f64,
+    /// Coarse segmentation (shared).
+    pub coarse_s: f64,
+    /// Fine segmentation and components.
+    pub fine_s: f64,
+    /// Range classifier (symmetric objects).
+    pub classifier_s: f64,
+    /// Window resampling and the corner net.
+    pub corners_s: f64,
+    /// EPnP with refinement.
+    pub pnp_s: f64,
+}
+
+impl StageTimings {
+    /// Sum of the stages [s].
+    pub fn total_s(&self) -> f64 {
+        self.resize_s + self.coarse_s + self.fine_s + self.classifier_s + self.corners_s + self.pnp_s
+    }
+}
+
+/// The pose of one object in one image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Estimate {
+    /// BOP object id.
+    pub obj_id: u32,
+    /// Object-to-camera pose (translation in mm).
+    pub pose: ObjToCam,
+    /// The 8 box corners [px] the pose was solved from (after un-mirroring).
+    pub corners_px: Corners2,
+    /// Reprojection RMSE of the corners under the pose [px].
+    pub reprojection_rmse_px: f64,
+    /// Detection confidence: the mean fine-mask probability over the
+    /// object's component (0–1).
+    pub score: f32,
+    /// The 2D centre [px] that the window was centred on.
+    pub center_px: Point2<f64>,
+    /// The segmented 2D box [px].
+    pub box_px: Box2,
+    /// The pose range the classifier chose (symmetric objects).
+    pub range: Option<PoseRange>,
+    /// Per-stage times for this object (shared stages counted in full).
+    pub timings: StageTimings,
+}
+
+/// Options of one [`Bb8::estimate`] call.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct EstimateOptions {
+    /// Only these objects (BOP ids); `None`: every object of the set.
+    pub objects: Option<Vec<u32>>,
+    /// Skip segmentation and use these 2D boxes [px] (e.g. the ground truth,
+    /// to score the pose net alone as the paper's Table 1 does).
+    pub known_boxes: Option<BTreeMap<u32, Box2>>,
+}
+
+/// Loaded nets and object data, ready to estimate poses.
+#[derive(Debug)]
+pub struct Bb8 {
+    meta: WeightsMeta,
+    coarse: SegNet,
+    fine: SegNet,
+    corners: WindowNet,
+    classifiers: BTreeMap<u32, WindowNet>,
+    objects: Vec<ObjectState>,
+    epnp: EpnpConfig,
+}
+
+impl Bb8 {
+    /// Loads a weights set from bytes (a file read once, an asset, `include_bytes!`).
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self> {
+        Self::from_weights(&WeightsFile::from_bytes(bytes)?)
+    }
+
+    /// Loads a weights set from a file.
+    pub fn from_file(path: &std::path::Path) -> Result<Self> {
+        Self::from_weights(&WeightsFile::read(path)?)
+    }
+
+    /// Builds the nets of a checked weights file.
+    pub fn from_weights(w: &WeightsFile) -> Result<Self> {
+        let meta = w.meta.clone();
+        let seg = |key: &str| -> Result<SegNet> {
+            match meta.nets.get(key) {
+                Some(NetConfig::Seg(c)) => Ok(SegNet::load(w.var_builder(key), c)?),
+                _ => Err(Error::metadata("bb8.nets", format!("`{key}` must be a segmentation net"))),
+            }
+        };
+        let window = |key: &str| -> Result<WindowNet> {
+            match meta.nets.get(key) {
+                Some(NetConfig::Window(c)) => Ok(WindowNet::load(w.var_builder(key), c)?),
+                _ => Err(Error::metadata("bb8.nets", format!("`{key}` must be a window net"))),
+            }
+        };
+        let mut classifiers = BTreeMap::new();
+        for key in meta.nets.keys() {
+            if let Some(NetRole::Classifier(id)) = NetRole::parse(key) {
+                classifiers.insert(id, window(key)?);
+            }
+        }
+        let mut objects = Vec::with_capacity(meta.objects.len());
+        for info in &meta.objects {
+            let bbox = bb8_core::Bbox3::from_extents(info.bbox_min_mm, info.bbox_size_mm)?;
+            objects.push(ObjectState {
+                corners_obj: bbox.corners(),
+                symmetry: info.symmetry()?,
+                info: info.clone(),
+            });
+        }
+        Ok(Self {
+            coarse: seg("coarse")?,
+            fine: seg("fine")?,
+            corners: window("corners")?,
+            classifiers,
+            objects,
+            epnp: EpnpConfig::default(),
+            meta,
+        })
+    }
+
+    /// The weights metadata.
+    pub fn meta(&self) -> &WeightsMeta {
+        &self.meta
+    }
+
+    /// The BOP ids of the objects this set knows, in output order.
+    pub fn object_ids(&self) -> Vec<u32> {
+        self.objects.iter().map(|o| o.info.obj_id).collect()
+    }
+
+    /// Estimates the poses of the visible objects in `image` taken with
+    /// intrinsics `k`. Objects that are not found are absent from the result.
+    pub fn estimate(&self, image: &ImageRgb8<'_>, k: &Intrinsics, opts: &EstimateOptions) -> Result<Vec<Estimate>> {
+        k.validate()?;
+        ImageRgb8::new(image.data, image.width, image.height)?;
+        let wanted: Vec<usize> = match &opts.objects {
+            None => (0..self.objects.len()).collect(),
+            Some(ids) => ids
+                .iter()
+                .map(|id| {
+                    self.objects
+                        .iter()
+                        .position(|o| o.info.obj_id == *id)
+                        .ok_or_else(|| Error::input(format!("this weights set has no object {id}")))
+                })
+                .collect::<Result<_>>()?,
+        };
+        let mut shared = StageTimings::default();
+        let located: Vec<(usize, Option<Located>)> = match &opts.known_boxes {
+            Some(boxes) => wanted
+                .iter()
+                .map(|&i| {
+                    let b = boxes.get(&self.objects[i].info.obj_id).copied();
+                    (i, b.map(|b| Located { center_px: b.center(), box_px: b, score: 1.0, fine_s: 0.0 }))
+                })
+                .collect(),
+            None => self.locate(image, &wanted, &mut shared)?,
+        };
+        let mut out = Vec::new();
+        for (i, loc) in located {
+            let Some(loc) = loc else { continue };
+            let mut t = shared;
+            t.fine_s = loc.fine_s;
+            if let Some(e) = self.pose_of(image, k, i, &loc, &mut t)? {
+                out.push(e);
+            }
+        }
+        Ok(out)
+    }
+
+    /// Coarse-to-fine segmentation of every wanted object (paper §3.1).
+    fn locate(&self, image: &ImageRgb8<'_>, wanted: &[usize], t: &mut StageTimings) -> Result<Vec<(usize, Option<Located>)>> {
+        let [sw, sh] = self.meta.input.seg_input_wh;
+        let t0 = Instant::now();
+        let mut seg_rgb = vec![0u8; sw * sh * 3];
+        let spec = ResampleSpec {
+            origin_px: Point2::new(-0.5, -0.5),
+            scale_u: sw as f64 / image.width as f64,
+            scale_v: sh as f64 / image.height as f64,
+            out_w: sw,
+            out_h: sh,
+            mirror: false,
+        };
+        resample_rgb8(image.data, image.width, image.height, &spec, &mut seg_rgb)?;
+        let x = rgb8_to_tensor(&seg_rgb, sw, sh, &self.meta.input)?;
+        t.resize_s = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let coarse = candle_nn::ops::sigmoid(&self.coarse.forward(&x)?)?;
+        let (_, _, gh, gw) = coarse.dims4()?;
+        let coarse = coarse.squeeze(0)?.to_vec3::<f32>()?;
+        t.coarse_s = t1.elapsed().as_secs_f64();
+        let grid = GridSize::new(gw, gh);
+        let fine_grid = GridSize::new(gw * 2, gh * 2);
+        let mut out = Vec::with_capacity(wanted.len());
+        for &i in wanted {
+            let t2 = Instant::now();
+            let probs: Vec<f32> = coarse[i].iter().flatten().copied().collect();
+            let loc = self.locate_one(&x, i, &probs, grid, fine_grid, image)?;
+            let fine_s = t2.elapsed().as_secs_f64();
+            out.push((i, loc.map(|l| Located { fine_s, ..l })));
+        }
+        Ok(out)
+    }
+
+    fn locate_one(
+        &self,
+        x: &Tensor,
+        obj: usize,
+        coarse_probs: &[f32],
+        grid: GridSize,
+        fine_grid: GridSize,
+        image: &ImageRgb8<'_>,
+    ) -> Result<Option<Located>> {
+        let th = self.meta.thresholds;
+        let n = coarse_probs.len();
+        let mut mask = vec![false; n];
+        threshold(coarse_probs, grid, f64::from(th.tau_coarse), &mut mask)?;
+        let mut labels = vec![0u32; fine_grid.cell_count()?];
+        let mut stack = vec![0u32; labels.len()];
+        let lab = label_components(&mask, grid, Connectivity::Eight, &mut labels, &mut stack)?;
+        let Some(c) = lab.largest else { return Ok(None) };
+        if (c.cell_count as u32) < th.min_coarse_cells {
+            return Ok(None);
+        }
+        // The fine net on the region of the component's cells plus context.
+        let b = c.box_cells;
+        let (sw, sh) = (grid.width * COARSE_CELL_PX, grid.height * COARSE_CELL_PX);
+        let u0 = (b.x_min * COARSE_CELL_PX).saturating_sub(FINE_CONTEXT_PX);
+        let v0 = (b.y_min * COARSE_CELL_PX).saturating_sub(FINE_CONTEXT_PX);
+        let u1 = ((b.x_max + 1) * COARSE_CELL_PX + FINE_CONTEXT_PX).min(sw);
+        let v1 = ((b.y_max + 1) * COARSE_CELL_PX + FINE_CONTEXT_PX).min(sh);
+        let crop = x.narrow(2, v0, v1 - v0)?.narrow(3, u0, u1 - u0)?;
+        let fine = candle_nn::ops::sigmoid(&self.fine.forward(&crop)?)?;
+        let fine = fine.squeeze(0)?.get(obj)?.to_vec2::<f32>()?;
+        // Fine cells of the crop at (fx, fy) are fine-grid cells
+        // (u0 / 8 + fx, v0 / 8 + fy); keep those under the component's coarse cells.
+        let (fx0, fy0) = (u0 / FINE_CELL_PX, v0 / FINE_CELL_PX);
+        let mut fine_probs = vec![0.0f32; fine_grid.cell_count()?];
+        for (fy, row) in fine.iter().enumerate() {
+            for (fx, &p) in row.iter().enumerate() {
+                let (gx, gy) = (fx0 + fx, fy0 + fy);
+                if gx >= fine_grid.width || gy >= fine_grid.height {
+                    continue;
+                }
+                if labels[(gy / 2) * grid.width + gx / 2] == c.label {
+                    fine_probs[gy * fine_grid.width + gx] = p;
+                }
+            }
+        }
+        let mut fine_mask = vec![false; fine_probs.len()];
+        threshold(&fine_probs, fine_grid, f64::from(th.tau_fine), &mut fine_mask)?;
+        let mut fine_labels = vec![0u32; fine_probs.len()];
+        let fl = label_components(&fine_mask, fine_grid, Connectivity::Eight, &mut fine_labels, &mut stack)?;
+        let (comp, comp_grid, probs, comp_labels): (Component, GridSize, &[f32], &[u32]) = match fl.largest {
+            Some(f) => (f, fine_grid, &fine_probs, &fine_labels),
+            // The fine net rejected every cell: fall back to the coarse component.
+            None => (c, grid, coarse_probs, &labels[..n]),
+        };
+        let sum: f32 = probs
+            .iter()
+            .zip(comp_labels)
+            .filter(|(_, &l)| l == comp.label)
+            .map(|(p, _)| *p)
+            .sum();
+        Ok(Some(Located {
+            center_px: comp.centroid_px(comp_grid, image.width, image.height)?,
+            box_px: comp.box_px(comp_grid, image.width, image.height)?,
+            score: (sum / comp.cell_count.max(1) as f32).clamp(0.0, 1.0),
+            fine_s: 0.0,
+        }))
+    }
+
+    /// The pose of object `i` from its 2D location (paper §3.2–3.3).
+    fn pose_of(
+        &self,
+        image: &ImageRgb8<'_>,
+        k: &Intrinsics,
+        i: usize,
+        loc: &Located,
+        t: &mut StageTimings,
+    ) -> Result<Option<Estimate>> {
+        let obj = &self.objects[i];
+        let rule = self.meta.window_rule;
+        let side = rule.margin * loc.box_px.width().max(loc.box_px.height()).max(1.0);
+        let window = Window::centered(&loc.center_px, side, rule.size_px)?;
+        let s = rule.size_px;
+        let mut win_rgb = vec![0u8; s * s * 3];
+        let t0 = Instant::now();
+        let range = match self.classifiers.get(&obj.info.obj_id) {
+            Some(k_net) if obj.symmetry != Symmetry::None => {
+                resample_rgb8(image.data, image.width, image.height, &window.resample_spec(false), &mut win_rgb)?;
+                let logits = k_net.forward(&rgb8_to_tensor(&win_rgb, s, s, &self.meta.input)?)?;
+                let r = logits.argmax(D::Minus1)?.squeeze(0)?.to_scalar::<u32>()?;
+                Some(PoseRange::from_index(r as u8)?)
+            }
+            _ => None,
+        };
+        t.classifier_s = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let mirrored = range.is_some_and(PoseRange::mirrored);
+        resample_rgb8(image.data, image.width, image.height, &window.resample_spec(mirrored), &mut win_rgb)?;
+        let out = self.corners.forward(&rgb8_to_tensor(&win_rgb, s, s, &self.meta.input)?)?;
+        let v = out.squeeze(0)?.to_vec1::<f32>()?;
+        let mut corners_win: Corners2 = core::array::from_fn(|c| {
+            let (u, w) = (v[16 * i + 2 * c], v[16 * i + 2 * c + 1]);
+            Point2::new(denormalise(u, s), denormalise(w, s))
+        });
+        if let (true, Some(axis)) = (mirrored, obj.symmetry.axis()) {
+            corners_win = bb8_core::mirror::unmirror_corners(&corners_win, s as u32, axis.mirror)?;
+        }
+        let corners_px = window.corners_to_image(&corners_win);
+        t.corners_s = t1.elapsed().as_secs_f64();
+        let t2 = Instant::now();
+        if corners_px.iter().any(|p| !(p.x.is_finite() && p.y.is_finite())) {
+            return Err(Error::input("the corner net produced non-finite corners"));
+        }
+        let sol = match epnp_corners(&obj.corners_obj, &corners_px, k, &self.epnp) {
+            Ok(s) => s,
+            // Corners that no pose in front of the camera explains: no estimate.
+            Err(bb8_core::GeomError::BehindCamera | bb8_core::GeomError::Degenerate) => return Ok(None),
+            Err(e) => return Err(e.into()),
+        };
+        let pose = match range {
+            Some(r) => obj.symmetry.restore_from_unmirrored(&sol.pose, r)?,
+            None => sol.pose,
+        };
+        t.pnp_s = t2.elapsed().as_secs_f64();
+        Ok(Some(Estimate {
+            obj_id: obj.info.obj_id,
+            pose,
+            corners_px,
+            reprojection_rmse_px: sol.reprojection_rmse_px,
+            score: loc.score,
+            center_px: loc.center_px,
+            box_px: loc.box_px,
+            range,
+            timings: *t,
+        }))
+    }
+}
+
+/// Normalised window coordinate in [-1, 1] → window pixel (SPEC "Corner outputs").
+pub fn denormalise(value: f32, size_px: usize) -> f64 {
+    (f64::from(value) + 1.0) * size_px as f64 / 2.0 - 0.5
+}
+
+/// Window pixel → normalised window coordinate (the training target).
+pub fn normalise(u_px: f64, size_px: usize) -> f32 {
+    ((u_px + 0.5) * 2.0 / size_px as f64 - 1.0) as f32
+}
+
+/// A found object: its 2D centre, box, detection score, and the time its
+/// fine segmentation took [s].
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Located {
+    center_px: Point2<f64>,
+    box_px: Box2,
+    score: f32,
+    fine_s: f64,
+}

@@ -1,0 +1,94 @@
+//! RGB8 images in, normalised NCHW f32 tensors out.
+
+use candle_core::{Device, Tensor};
+
+use crate::weights::InputSpec;
+use crate::{Error, Result};
+
+/// A borrowed, row-major, interleaved RGB8 image.
+#[derive(Debug, Clone, Copy)]
+pub struct ImageRgb8<'a> {
+    /// `width × height × 3` bytes.
+    pub data: &'a [u8],
+    /// Width [px].
+    pub width: usize,
+    /// Height [px].
+    pub height: usize,
+}
+
+impl<'a> ImageRgb8<'a> {
+    /// Wraps a buffer, checking that its length is `width × height × 3` and
+    /// both sizes are at least 2.
+    pub fn new(data: &'a [u8], width: usize, height: usize) -> Result<Self> {
+        if width < 2 || height < 2 {
+            return Err(Error::input(format!("image is {width}x{height}; at least 2x2 is needed")));
+        }
+        let needed = width
+            .checked_mul(height)
+            .and_then(|n| n.checked_mul(3))
+            .ok_or_else(|| Error::input("image size overflows"))?;
+        if data.len() != needed {
+            return Err(Error::input(format!(
+                "image buffer has {} bytes; {width}x{height} RGB8 needs {needed}",
+                data.len()
+            )));
+        }
+        Ok(Self { data, width, height })
+    }
+}
+
+/// Interleaved RGB8 (`w × h × 3`) → `[1, 3, h, w]` normalised as `spec` says.
+pub fn rgb8_to_tensor(rgb: &[u8], w: usize, h: usize, spec: &InputSpec) -> Result<Tensor> {
+    let planes = rgb8_to_planes(rgb, w, h, spec)?;
+    Ok(Tensor::from_vec(planes, (1, 3, h, w), &Device::Cpu)?)
+}
+
+/// Interleaved RGB8 → planar normalised f32 (`3 × h × w`, channel-major).
+pub fn rgb8_to_planes(rgb: &[u8], w: usize, h: usize, spec: &InputSpec) -> Result<Vec<f32>> {
+    let n = w * h;
+    if rgb.len() != n * 3 {
+        return Err(Error::input(format!("buffer has {} bytes, {w}x{h} RGB8 needs {}", rgb.len(), n * 3)));
+    }
+    let mut out = vec![0.0f32; 3 * n];
+    for c in 0..3 {
+        let a = 1.0 / (255.0 * spec.std_rgb[c]);
+        let b = -spec.mean_rgb[c] / spec.std_rgb[c];
+        let plane = &mut out[c * n..(c + 1) * n];
+        for (o, px) in plane.iter_mut().zip(rgb.chunks_exact(3)) {
+            *o = f32::from(px[c]) * a + b;
+        }
+    }
+    Ok(out)
+}
+
+/// A single-channel u8 mask (0 or 255, or 0/1) → planar f32 in [-1, 1]
+/// (0 → −1, non-zero → 1), the rendering channel of the mask refiner.
+pub fn mask_to_plane(mask: &[u8]) -> Vec<f32> {
+    mask.iter().map(|&m| if m > 0 { 1.0 } else { -1.0 }).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn normalisation_follows_the_spec() {
+        let spec = InputSpec::default();
+        let rgb = [0u8, 128, 255, 64, 64, 64];
+        let t = rgb8_to_tensor(&rgb, 2, 1, &spec).unwrap();
+        assert_eq!(t.dims(), &[1, 3, 1, 2]);
+        let v = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        // Channel-major: R of both pixels, then G, then B.
+        assert!((v[0] - (-2.0)).abs() < 1e-6);
+        assert!((v[2] - (128.0 / 255.0 - 0.5) / 0.25).abs() < 1e-6);
+        assert!((v[4] - 2.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn bad_images_are_errors() {
+        assert!(ImageRgb8::new(&[0; 11], 2, 2).is_err());
+        assert!(ImageRgb8::new(&[0; 3], 1, 1).is_err());
+        assert!(ImageRgb8::new(&[0; 12], 2, 2).is_ok());
+        assert!(rgb8_to_tensor(&[0; 5], 2, 1, &InputSpec::default()).is_err());
+    }
+}

@@ -1,0 +1,140 @@
+//! `bb8 train`: trains every net of a weights set for some objects of a BOP
+//! models folder on synthetic renders (paper §3.5), with checkpoints so a
+//! stopped run resumes, and writes the weights file with its provenance.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use bb8_candle::nets::{SegNetConfig, WindowNetConfig};
+use bb8_data::bop::read_models_info;
+use bb8_data::synth::{default_occluders, load_bop_objects, BackgroundBank, SceneConfig, SceneGenerator, WindowRule};
+use bb8_train::recipe::{meta_for, train_all, NetSteps, TrainPlan};
+use clap::Args;
+
+use crate::error::CliError;
+
+fn assets_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets")
+}
+
+/// Options of `bb8 train`.
+#[derive(Debug, Args)]
+#[command(after_help = "Example (a quick run for one object):\n  bb8 train --objects 1 --out ape.safetensors --corner-steps 2000 --seg-steps 500")]
+pub struct TrainArgs {
+    /// BOP models folder (models_info.json, obj_XXXXXX.ply) [default: the bundled LM-O models]
+    #[arg(long)]
+    models: Option<PathBuf>,
+    /// Object ids, comma-separated; one weights set covers them all
+    #[arg(long, value_delimiter = ',', required = true)]
+    objects: Vec<u32>,
+    /// Output weights file (.safetensors)
+    #[arg(long)]
+    out: PathBuf,
+    /// Checkpoint folder; a run with the same options resumes from it [default: <out>.ckpt]
+    #[arg(long)]
+    checkpoints: Option<PathBuf>,
+    /// Steps of each segmentation net
+    #[arg(long, default_value_t = 1500)]
+    seg_steps: u64,
+    /// Steps of the corner net
+    #[arg(long, default_value_t = 6000)]
+    corner_steps: u64,
+    /// Steps of each range classifier (symmetric objects)
+    #[arg(long, default_value_t = 1500)]
+    classifier_steps: u64,
+    /// Steps of each refiner (0: no refiners)
+    #[arg(long, default_value_t = 0)]
+    refiner_steps: u64,
+    /// Batch size
+    #[arg(long, default_value_t = 16)]
+    batch: usize,
+    /// Peak learning rate (AdamW, cosine decay)
+    #[arg(long, default_value_t = 1e-3)]
+    lr: f64,
+    /// Random seed (data and initialisation)
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Held-out synthetic windows for validation
+    #[arg(long, default_value_t = 200)]
+    val_samples: usize,
+    /// Side of the pose-net window [px]
+    #[arg(long, default_value_t = 64)]
+    window_px: usize,
+}
+
+/// Runs `bb8 train`.
+pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
+    if args.batch == 0 {
+        return Err(CliError::input("--batch must be at least 1"));
+    }
+    if !(args.lr.is_finite() && args.lr > 0.0) {
+        return Err(CliError::input("--lr must be a positive number"));
+    }
+    if args.window_px < 16 {
+        return Err(CliError::input("--window-px must be at least 16"));
+    }
+    match args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        Some(p) if !p.is_dir() => {
+            return Err(CliError::input(format!("{}: output folder does not exist", p.display())))
+        }
+        _ => {}
+    }
+    let assets = assets_dir();
+    let models = args.models.clone().unwrap_or_else(|| assets.join("lmo/models"));
+    if !models.is_dir() {
+        return Err(CliError::input(format!("{}: models folder not found", models.display())));
+    }
+    let objects = load_bop_objects(&models, Some(&args.objects))?;
+    let infos = read_models_info(models.join("models_info.json"))?;
+    let discrete: BTreeMap<u32, Vec<[f64; 16]>> =
+        infos.iter().map(|(k, v)| (*k, v.symmetries_discrete.clone())).collect();
+    let backgrounds = BackgroundBank::load_dir(&assets.join("backgrounds"))?;
+    let occluders = default_occluders(&assets, &assets.join("lmo/models"), &args.objects)?;
+    let cfg = SceneConfig::lmo().window(WindowRule::default().size_px(args.window_px));
+    let gen = SceneGenerator::new(objects, occluders, backgrounds, cfg).map_err(CliError::input)?;
+    let n = args.objects.len();
+    let corners = WindowNetConfig {
+        input_px: args.window_px,
+        ..WindowNetConfig::corners_tiny(n)
+    };
+    let mut meta = meta_for(
+        &gen,
+        &discrete,
+        (SegNetConfig::coarse_tiny(n), SegNetConfig::fine_tiny(n)),
+        corners,
+        args.refiner_steps > 0,
+    );
+    let plan = TrainPlan {
+        steps: NetSteps {
+            coarse: args.seg_steps,
+            fine: args.seg_steps,
+            corners: args.corner_steps,
+            classifier: args.classifier_steps,
+            refiner: args.refiner_steps,
+        },
+        batch: args.batch,
+        lr: args.lr,
+        seed: args.seed,
+        refiners: args.refiner_steps > 0,
+        val_samples: args.val_samples,
+        checkpoint_dir: Some(args.checkpoints.clone().unwrap_or_else(|| args.out.with_extension("ckpt"))),
+    };
+    let outcome = train_all(&gen, &mut meta, &plan, &args.out).map_err(|e| CliError::input(format!("training: {e}")))?;
+    let w = |e| CliError::io("<stdout>", "writing the summary", e);
+    writeln!(out, "net                 steps   seconds   final loss").map_err(w)?;
+    for (k, r) in &outcome.reports {
+        writeln!(
+            out,
+            "{k:<18} {:>6} {:>9.1} {:>12.5}",
+            r.steps_run + r.resumed_from,
+            r.seconds,
+            r.final_loss
+        )
+        .map_err(w)?;
+    }
+    for (id, v) in &outcome.val_proj5 {
+        writeln!(out, "object {id}: {:.1} % of held-out synthetic windows within 5 px (mean corner error, ground-truth centre)", 100.0 * v).map_err(w)?;
+    }
+    writeln!(out, "wrote {}", args.out.display()).map_err(w)
+}

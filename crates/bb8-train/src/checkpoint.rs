@@ -1,0 +1,115 @@
+//! Training checkpoints: the variables of a net, its optimiser state and the
+//! step, in one safetensors file written atomically, so that a run that is
+//! stopped (a developer session lasts 3 hours) resumes where it was.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::VarMap;
+
+use crate::optim::AdamW;
+
+/// Metadata key for the step.
+const STEP_KEY: &str = "bb8.train.step";
+/// Metadata key for the training config, to refuse resuming a different run.
+const CONFIG_KEY: &str = "bb8.train.config";
+/// Prefix of optimiser-state tensors.
+const OPT_PREFIX: &str = "__opt__.";
+
+/// A checkpoint file for one net.
+#[derive(Debug, Clone)]
+pub struct Checkpoint {
+    path: PathBuf,
+}
+
+impl Checkpoint {
+    /// The checkpoint at `path` (it need not exist yet).
+    pub fn new(path: impl Into<PathBuf>) -> Self {
+        Self { path: path.into() }
+    }
+
+    /// Its path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Whether a checkpoint exists.
+    pub fn exists(&self) -> bool {
+        self.path.exists()
+    }
+
+    /// Saves `vars`, the optimiser state and `config_json` (temporary file, then rename).
+    pub fn save(&self, vars: &VarMap, opt: &AdamW, config_json: &str) -> candle_core::Result<()> {
+        let mut tensors: Vec<(String, Tensor)> = Vec::new();
+        {
+            let data = vars
+                .data()
+                .lock()
+                .map_err(|_| candle_core::Error::msg("var map lock poisoned"))?;
+            for (n, v) in data.iter() {
+                tensors.push((n.clone(), v.as_tensor().clone()));
+            }
+        }
+        for (n, t) in opt.state_tensors() {
+            tensors.push((format!("{OPT_PREFIX}{n}"), t));
+        }
+        tensors.sort_by(|a, b| a.0.cmp(&b.0));
+        let mut meta = HashMap::new();
+        meta.insert(STEP_KEY.to_string(), opt.step.to_string());
+        meta.insert(CONFIG_KEY.to_string(), config_json.to_string());
+        let bytes = safetensors::serialize(tensors.iter().map(|(n, t)| (n.as_str(), t)), Some(meta))
+            .map_err(|e| candle_core::Error::msg(format!("{}: {e}", self.path.display())))?;
+        if let Some(dir) = self.path.parent() {
+            std::fs::create_dir_all(dir)
+                .map_err(|e| candle_core::Error::msg(format!("{}: {e}", dir.display())))?;
+        }
+        let tmp = self.path.with_extension("partial");
+        std::fs::write(&tmp, bytes).map_err(|e| candle_core::Error::msg(format!("{}: {e}", tmp.display())))?;
+        std::fs::rename(&tmp, &self.path)
+            .map_err(|e| candle_core::Error::msg(format!("{}: {e}", self.path.display())))
+    }
+
+    /// Loads a checkpoint into `vars` (which must already hold every variable,
+    /// as after building the net) and `opt`; returns the step. Refuses a
+    /// checkpoint written for another config.
+    pub fn load(&self, vars: &VarMap, opt: &mut AdamW, config_json: &str) -> candle_core::Result<u64> {
+        let bytes = std::fs::read(&self.path)
+            .map_err(|e| candle_core::Error::msg(format!("{}: {e}", self.path.display())))?;
+        let bad = |what: String| candle_core::Error::msg(format!("{}: {what}", self.path.display()));
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| bad(e.to_string()))?;
+        let meta = header.metadata().clone().unwrap_or_default();
+        let step: u64 = meta
+            .get(STEP_KEY)
+            .and_then(|s| s.parse().ok())
+            .ok_or_else(|| bad("no step in checkpoint".into()))?;
+        if meta.get(CONFIG_KEY).map(String::as_str) != Some(config_json) {
+            return Err(bad("checkpoint was written by a run with another config; remove it or use the same options".into()));
+        }
+        let all = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu)?;
+        let mut opt_state = HashMap::new();
+        {
+            let mut data = vars
+                .data()
+                .lock()
+                .map_err(|_| candle_core::Error::msg("var map lock poisoned"))?;
+            for (n, t) in &all {
+                if let Some(s) = n.strip_prefix(OPT_PREFIX) {
+                    opt_state.insert(s.to_string(), t.to_dtype(DType::F32)?);
+                } else if let Some(v) = data.get_mut(n) {
+                    if v.dims() != t.dims() {
+                        return Err(bad(format!("`{n}` has shape {:?}, net has {:?}", t.dims(), v.dims())));
+                    }
+                    v.set(&t.to_dtype(v.dtype())?)?;
+                } else {
+                    return Err(bad(format!("unknown variable `{n}`")));
+                }
+            }
+            if let Some(missing) = data.keys().find(|k| !all.contains_key(*k)) {
+                return Err(bad(format!("checkpoint lacks `{missing}`")));
+            }
+        }
+        opt.load_state(&opt_state, step)?;
+        Ok(step)
+    }
+}

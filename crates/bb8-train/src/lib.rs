@@ -1,0 +1,14 @@
+//! # bb8-train
+//!
+//! Training for bb8's nets (paper §3): the losses of Eq. 1, 4 and 5 and the
+//! classifier's cross-entropy, a resumable AdamW, learning-rate schedules,
+//! checkpoints, and the loops that train each net on synthetic batches.
+#![warn(missing_docs)]
+
+pub mod batches;
+pub mod checkpoint;
+pub mod init;
+pub mod losses;
+pub mod optim;
+pub mod recipe;
+pub mod trainer;

@@ -1,0 +1,273 @@
+//! The training recipe: every net of a weights set for some objects, from
+//! their meshes, on synthetic data, then the weights file with provenance.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use bb8_candle::nets::{SegNetConfig, WindowNet, WindowNetConfig};
+use bb8_candle::pipeline::denormalise;
+use bb8_candle::preprocess::rgb8_to_planes;
+use bb8_candle::weights::{
+    build_net, write_weights, AnyNet, InputSpec, MirrorPlaneSpec, NetConfig, ObjectInfo, StoreDtype,
+    SymmetryHandling, Thresholds, WeightsMeta, WindowRuleSpec, FORMAT_VERSION,
+};
+use bb8_core::mirror::MirrorPlane;
+use bb8_core::Symmetry;
+use bb8_data::synth::{object_name, Perturbation, SceneGenerator};
+use candle_core::{Device, Module, Result, Tensor};
+use candle_nn::VarMap;
+use serde_json::json;
+
+use crate::batches;
+use crate::checkpoint::Checkpoint;
+use crate::init::kaiming_init;
+use crate::losses::{corner_loss, range_cross_entropy, seg_loss};
+use crate::optim::{AdamWParams, CosineSchedule};
+use crate::trainer::{train_loop, Batch, LoopConfig, LoopReport};
+
+/// Side of the fine net's training crops [px at 512×384].
+pub const FINE_CROP_PX: usize = 64;
+/// Corner error below which a validation window counts as correct [px of
+/// the full image] (paper Table 1: 2D projection at 5 px).
+pub const VAL_THRESHOLD_PX: f64 = 5.0;
+
+/// How much to train.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainPlan {
+    /// Steps per net (segmentation, corners, classifier, refiner).
+    pub steps: NetSteps,
+    /// Batch size.
+    pub batch: usize,
+    /// Peak learning rate.
+    pub lr: f64,
+    /// Random seed (data and initialisation).
+    pub seed: u64,
+    /// Train refiners (mask and colour).
+    pub refiners: bool,
+    /// Validation windows (held-out synthetic, different seed).
+    pub val_samples: usize,
+    /// Folder for checkpoints (resume); `None`: no checkpoints.
+    pub checkpoint_dir: Option<PathBuf>,
+}
+
+/// Steps for each net.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NetSteps {
+    /// Coarse segmentation.
+    pub coarse: u64,
+    /// Fine segmentation.
+    pub fine: u64,
+    /// Corner net.
+    pub corners: u64,
+    /// Range classifier (per symmetric object).
+    pub classifier: u64,
+    /// Refiner (per object and rendering kind).
+    pub refiner: u64,
+}
+
+/// What training produced.
+#[derive(Debug, Clone)]
+pub struct TrainOutcome {
+    /// Per net key: the loop report.
+    pub reports: BTreeMap<String, LoopReport>,
+    /// Share of held-out synthetic windows (ground-truth centre, as Table 1)
+    /// whose mean corner error is below 5 image px, per object id.
+    pub val_proj5: BTreeMap<u32, f64>,
+}
+
+fn handling(s: &Symmetry) -> SymmetryHandling {
+    match s {
+        Symmetry::None => SymmetryHandling::None,
+        Symmetry::Revolution { .. } => SymmetryHandling::Revolution,
+        Symmetry::NearlySymmetric { .. } => SymmetryHandling::FourRanges,
+        _ => SymmetryHandling::TwoRanges,
+    }
+}
+
+fn plane_spec(p: MirrorPlane) -> MirrorPlaneSpec {
+    match p {
+        MirrorPlane::X => MirrorPlaneSpec::X,
+        MirrorPlane::Y => MirrorPlaneSpec::Y,
+        MirrorPlane::Z => MirrorPlaneSpec::Z,
+    }
+}
+
+/// The metadata of a set for the generator's objects (BOP symmetries are
+/// passed in, as the generator keeps only the parsed symmetry).
+pub fn meta_for(
+    gen: &SceneGenerator,
+    bop_discrete: &BTreeMap<u32, Vec<[f64; 16]>>,
+    seg: (SegNetConfig, SegNetConfig),
+    corners: WindowNetConfig,
+    refiners: bool,
+) -> WeightsMeta {
+    let n = gen.objects().len();
+    let mut nets = BTreeMap::new();
+    nets.insert("coarse".into(), NetConfig::Seg(seg.0));
+    nets.insert("fine".into(), NetConfig::Seg(seg.1));
+    let size = corners.input_px;
+    nets.insert("corners".into(), NetConfig::Window(corners));
+    let mut objects = Vec::with_capacity(n);
+    for o in gen.objects() {
+        let h = handling(&o.symmetry);
+        if h != SymmetryHandling::None {
+            let ranges = if h == SymmetryHandling::FourRanges { 4 } else { 2 };
+            let c = WindowNetConfig { input_px: size, ..WindowNetConfig::classifier_tiny(ranges) };
+            nets.insert(format!("classifier.{}", o.obj_id), NetConfig::Window(c));
+        }
+        if refiners {
+            for color in [false, true] {
+                let c = WindowNetConfig { input_px: size, ..WindowNetConfig::refiner_tiny(color) };
+                let kind = if color { "refiner_color" } else { "refiner_mask" };
+                nets.insert(format!("{kind}.{}", o.obj_id), NetConfig::Window(c));
+            }
+        }
+        let b = o.bbox;
+        objects.push(ObjectInfo {
+            obj_id: o.obj_id,
+            name: object_name(o.obj_id),
+            bbox_min_mm: [b.min_mm.x, b.min_mm.y, b.min_mm.z],
+            bbox_size_mm: {
+                let s = b.size_mm();
+                [s.x, s.y, s.z]
+            },
+            corners_mm: b.corners().map(|c| [c.x, c.y, c.z]),
+            diameter_mm: o.diameter_mm,
+            symmetries_discrete: bop_discrete.get(&o.obj_id).cloned().unwrap_or_default(),
+            symmetries_continuous: vec![],
+            symmetry_handling: h,
+            mirror_plane: o.symmetry.axis().map(|a| plane_spec(a.mirror)),
+        });
+    }
+    let rule = gen.config().window;
+    WeightsMeta {
+        version: FORMAT_VERSION.into(),
+        nets,
+        objects,
+        input: InputSpec::default(),
+        window_rule: WindowRuleSpec { margin: rule.margin, size_px: rule.size_px },
+        thresholds: Thresholds::default(),
+        provenance: json!({}),
+    }
+}
+
+/// Trains every net of `meta` on `gen` and writes the weights to `out`.
+pub fn train_all(gen: &SceneGenerator, meta: &mut WeightsMeta, plan: &TrainPlan, out: &Path) -> Result<TrainOutcome> {
+    let spec = meta.input;
+    let mut vms: BTreeMap<String, VarMap> = BTreeMap::new();
+    let mut reports = BTreeMap::new();
+    let mut val_proj5 = BTreeMap::new();
+    let perturb = Perturbation::default();
+    let keys: Vec<String> = meta.nets.keys().cloned().collect();
+    for key in keys {
+        let cfg = meta.nets[&key].clone();
+        let vm = VarMap::new();
+        let net = build_net(&vm, &cfg).map_err(|e| candle_core::Error::msg(e.to_string()))?;
+        kaiming_init(&vm, plan.seed ^ hash(&key))?;
+        let steps = match key.as_str() {
+            "coarse" => plan.steps.coarse,
+            "fine" => plan.steps.fine,
+            "corners" => plan.steps.corners,
+            k if k.starts_with("classifier.") => plan.steps.classifier,
+            _ => plan.steps.refiner,
+        };
+        let loop_cfg = LoopConfig {
+            name: key.clone(),
+            steps,
+            schedule: CosineSchedule {
+                peak_lr: plan.lr,
+                final_lr: plan.lr * 0.01,
+                warmup_steps: (steps / 20).max(1),
+                total_steps: steps,
+            },
+            adamw: AdamWParams { weight_decay: 1e-4, ..AdamWParams::default() },
+            checkpoint_every: 200,
+        };
+        let ckpt = plan.checkpoint_dir.as_ref().map(|d| Checkpoint::new(d.join(format!("{key}.ckpt"))));
+        let run_id = json!({"key": key, "cfg": serde_json::to_value(&cfg).ok(), "steps": steps,
+                            "batch": plan.batch, "lr": plan.lr, "seed": plan.seed}).to_string();
+        let obj_index = |id: &str| -> Result<usize> {
+            let id: u32 = id.parse().map_err(|_| candle_core::Error::msg(format!("bad net key {key}")))?;
+            gen.objects().iter().position(|o| o.obj_id == id).ok_or_else(|| candle_core::Error::msg(format!("no object {id}")))
+        };
+        let (seed, batch) = (plan.seed, plan.batch);
+        let report = match (&net, key.as_str()) {
+            (AnyNet::Seg(n), "coarse") => train_loop(&vm, |s| batches::segmentation(gen, seed, s, batch, 16, None, &spec),
+                |b| seg_loss(&n.forward(&b.input)?, &b.target), &loop_cfg, ckpt.as_ref(), &run_id)?,
+            (AnyNet::Seg(n), "fine") => train_loop(&vm, |s| batches::segmentation(gen, seed, s, batch, 8, Some(FINE_CROP_PX), &spec),
+                |b| seg_loss(&n.forward(&b.input)?, &b.target), &loop_cfg, ckpt.as_ref(), &run_id)?,
+            (AnyNet::Window(n), "corners") => train_loop(&vm, |s| batches::corners(gen, seed, s, batch, &spec),
+                |b| weighted_corner_loss(&n.forward(&b.input)?, b), &loop_cfg, ckpt.as_ref(), &run_id)?,
+            (AnyNet::Window(n), k) if k.starts_with("classifier.") => {
+                let oi = obj_index(&k["classifier.".len()..])?;
+                train_loop(&vm, |s| batches::classifier(gen, seed, s, batch, oi, &spec),
+                    |b| range_cross_entropy(&n.forward(&b.input)?, &b.target), &loop_cfg, ckpt.as_ref(), &run_id)?
+            }
+            (AnyNet::Window(n), k) => {
+                let color = k.starts_with("refiner_color.");
+                let oi = obj_index(k.rsplit('.').next().unwrap_or(""))?;
+                train_loop(&vm, |s| batches::refiner(gen, seed, s, batch, oi, color, &perturb, &spec),
+                    |b| corner_loss(&n.forward(&b.input)?, &b.target), &loop_cfg, ckpt.as_ref(), &run_id)?
+            }
+            _ => candle_core::bail!("net `{key}` has the wrong type"),
+        };
+        if let (AnyNet::Window(n), "corners") = (&net, key.as_str()) {
+            for (oi, o) in gen.objects().iter().enumerate() {
+                val_proj5.insert(o.obj_id, validate_corners(gen, n, oi, plan, &spec)?);
+            }
+        }
+        reports.insert(key.clone(), report);
+        vms.insert(key, vm);
+    }
+    meta.provenance = json!({
+        "data": "synthetic renders of the object meshes on bundled background photos (bb8-data synth)",
+        "seed": plan.seed,
+        "batch": plan.batch,
+        "lr": plan.lr,
+        "steps": reports.iter().map(|(k, r)| (k.clone(), json!(r.steps_run + r.resumed_from))).collect::<serde_json::Map<_, _>>(),
+        "train_seconds": reports.iter().map(|(k, r)| (k.clone(), json!(r.seconds))).collect::<serde_json::Map<_, _>>(),
+        "final_loss": reports.iter().map(|(k, r)| (k.clone(), json!(r.final_loss))).collect::<serde_json::Map<_, _>>(),
+        "validation": {"synthetic_mean_corner_error_below_5px_gt_centre": val_proj5.iter().map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>()},
+    });
+    write_weights(out, meta, &vms, StoreDtype::F16).map_err(|e| candle_core::Error::msg(e.to_string()))?;
+    Ok(TrainOutcome { reports, val_proj5 })
+}
+
+fn hash(s: &str) -> u64 {
+    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3))
+}
+
+/// Eq. 4 on the sample's object slice only (multi-object heads).
+fn weighted_corner_loss(pred: &Tensor, b: &Batch) -> Result<Tensor> {
+    match &b.weight {
+        None => corner_loss(pred, &b.target),
+        Some(w) => {
+            let d = ((pred - &b.target)? * w)?;
+            let n = (b.target.dims()[0] * 8) as f64;
+            d.sqr()?.sum_all()? / n
+        }
+    }
+}
+
+/// Share of held-out synthetic windows whose mean corner error, mapped back
+/// to image pixels, is below [`VAL_THRESHOLD_PX`].
+fn validate_corners(gen: &SceneGenerator, net: &WindowNet, oi: usize, plan: &TrainPlan, spec: &InputSpec) -> Result<f64> {
+    let seed = plan.seed.wrapping_add(0x5eed_0001);
+    let mut ok = 0usize;
+    let mut total = 0usize;
+    for i in 0..plan.val_samples as u64 {
+        let Ok(s) = gen.window(seed, i, oi) else { continue };
+        let px = s.window.size_px;
+        let x = Tensor::from_vec(rgb8_to_planes(&s.rgb, px, px, spec).map_err(|e| candle_core::Error::msg(e.to_string()))?, (1, 3, px, px), &Device::Cpu)?;
+        let v = net.forward(&x)?.squeeze(0)?.to_vec1::<f32>()?;
+        let mut err = 0.0;
+        for (c, t) in s.corners_win.iter().enumerate() {
+            let u = denormalise(v[16 * oi + 2 * c], px);
+            let w = denormalise(v[16 * oi + 2 * c + 1], px);
+            err += ((u - t.x).powi(2) + (w - t.y).powi(2)).sqrt() / s.window.scale;
+        }
+        total += 1;
+        ok += usize::from(err / 8.0 < VAL_THRESHOLD_PX);
+    }
+    Ok(if total == 0 { 0.0 } else { ok as f64 / total as f64 })
+}

@@ -1,0 +1,57 @@
+//! A smoke training of every net for one symmetric LM-O object (glue, 11):
+//! a few steps each on tiny batches, the weights file written, loaded by the
+//! pipeline and run on an image. CI runs this; real training is `bb8 train`.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use bb8_candle::nets::{SegNetConfig, WindowNetConfig};
+use bb8_candle::{Bb8, EstimateOptions, ImageRgb8};
+use bb8_data::bop::read_models_info;
+use bb8_data::synth::{load_bop_objects, BackgroundBank, SceneConfig, SceneGenerator};
+use bb8_train::recipe::{meta_for, train_all, NetSteps, TrainPlan};
+
+#[test]
+fn every_net_trains_and_the_file_loads() {
+    let assets = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets");
+    let models = assets.join("lmo/models");
+    let objects = load_bop_objects(&models, Some(&[11])).unwrap();
+    let backgrounds = BackgroundBank::load_dir(&assets.join("backgrounds")).unwrap();
+    let gen = SceneGenerator::new(objects, vec![], backgrounds, SceneConfig::lmo()).unwrap();
+    let infos = read_models_info(models.join("models_info.json")).unwrap();
+    let discrete: BTreeMap<u32, Vec<[f64; 16]>> = infos.iter().map(|(k, v)| (*k, v.symmetries_discrete.clone())).collect();
+    let mut meta = meta_for(
+        &gen,
+        &discrete,
+        (SegNetConfig::coarse_tiny(1), SegNetConfig::fine_tiny(1)),
+        WindowNetConfig::corners_tiny(1),
+        true,
+    );
+    let dir = std::env::temp_dir().join(format!("bb8-smoke-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let plan = TrainPlan {
+        steps: NetSteps { coarse: 2, fine: 2, corners: 3, classifier: 2, refiner: 2 },
+        batch: 2,
+        lr: 1e-3,
+        seed: 1,
+        refiners: true,
+        val_samples: 2,
+        checkpoint_dir: Some(dir.join("ckpt")),
+    };
+    let out = dir.join("glue.safetensors");
+    let outcome = train_all(&gen, &mut meta, &plan, &out).unwrap();
+    let keys: Vec<&str> = outcome.reports.keys().map(String::as_str).collect();
+    assert_eq!(keys, ["classifier.11", "coarse", "corners", "fine", "refiner_color.11", "refiner_mask.11"]);
+    assert!(outcome.reports.values().all(|r| r.final_loss.is_finite()));
+    // The file loads and the pipeline runs on a synthetic frame.
+    let net = Bb8::from_file(&out).unwrap();
+    let f = gen.frame(9, 0, &[0]).unwrap();
+    let img = ImageRgb8::new(&f.rgb, 640, 480).unwrap();
+    let k = gen.config().k;
+    let est = net.estimate(&img, &k, &EstimateOptions::default()).unwrap();
+    assert!(est.iter().all(|e| e.pose.is_finite()));
+    // Resuming from the checkpoints runs no further steps.
+    let again = train_all(&gen, &mut meta, &plan, &out).unwrap();
+    assert!(again.reports.values().all(|r| r.steps_run == 0));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
