@@ -3,19 +3,30 @@
 //!
 //! `cargo bench -p bb8-benches --bench synth`
 
+#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
+
 use std::path::Path;
 
-use bb8_data::synth::{default_occluders, load_bop_objects, BackgroundBank, SceneConfig, SceneGenerator, WindowRule};
+use bb8_data::synth::{
+    default_occluders, load_bop_objects, BackgroundBank, SceneConfig, SceneGenerator, WindowRule,
+};
 use criterion::{criterion_group, criterion_main, Criterion};
 
 fn generator(window_px: usize) -> SceneGenerator {
     let assets = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets");
     let models = assets.join("lmo/models");
-    let objects = load_bop_objects(&models, Some(&[1, 5, 6, 8, 9, 10, 11, 12])).expect("LM-O models");
+    let objects =
+        load_bop_objects(&models, Some(&[1, 5, 6, 8, 9, 10, 11, 12])).expect("LM-O models");
     let occluders = default_occluders(&assets, &models, &[1]).expect("occluders");
     let backgrounds = BackgroundBank::load_dir(&assets.join("backgrounds")).expect("backgrounds");
     let rule = WindowRule::default().size_px(window_px);
-    SceneGenerator::new(objects, occluders, backgrounds, SceneConfig::lmo().window(rule)).expect("generator")
+    SceneGenerator::new(
+        objects,
+        occluders,
+        backgrounds,
+        SceneConfig::lmo().window(rule),
+    )
+    .expect("generator")
 }
 
 fn bench(c: &mut Criterion) {

@@ -6,13 +6,15 @@
 //! ```
 //! The default output folder is `weights_format/fixtures`.
 
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use bb8_candle::nets::{ConvSpec, SegNetConfig, WindowNetConfig, WindowNetKind};
 use bb8_candle::weights::{
-    build_net, write_weights, InputSpec, MirrorPlaneSpec, NetConfig, ObjectInfo, StoreDtype, SymmetryHandling, Thresholds,
-    WeightsMeta, WindowRuleSpec, FORMAT_VERSION,
+    build_net, write_weights, InputSpec, MirrorPlaneSpec, NetConfig, ObjectInfo, StoreDtype,
+    SymmetryHandling, Thresholds, WeightsMeta, WindowRuleSpec, FORMAT_VERSION,
 };
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarMap;
@@ -26,7 +28,12 @@ fn tiny_meta() -> WeightsMeta {
         "coarse".to_string(),
         NetConfig::Seg(SegNetConfig {
             n_objects: 1,
-            layers: vec![ConvSpec::c3(4, 2), ConvSpec::c3(4, 2), ConvSpec::c3(4, 2), ConvSpec::c3(4, 2)],
+            layers: vec![
+                ConvSpec::c3(4, 2),
+                ConvSpec::c3(4, 2),
+                ConvSpec::c3(4, 2),
+                ConvSpec::c3(4, 2),
+            ],
             stride_px: 16,
         }),
     );
@@ -34,7 +41,11 @@ fn tiny_meta() -> WeightsMeta {
         "fine".to_string(),
         NetConfig::Seg(SegNetConfig {
             n_objects: 1,
-            layers: vec![ConvSpec::c3_pool(4), ConvSpec::c3_pool(4), ConvSpec::c3(4, 2)],
+            layers: vec![
+                ConvSpec::c3_pool(4),
+                ConvSpec::c3_pool(4),
+                ConvSpec::c3(4, 2),
+            ],
             stride_px: 8,
         }),
     );
@@ -45,9 +56,18 @@ fn tiny_meta() -> WeightsMeta {
         hidden: vec![8],
         out_dim,
     };
-    nets.insert("corners".into(), NetConfig::Window(window(WindowNetKind::Corners, 16)));
-    nets.insert("classifier.7".into(), NetConfig::Window(window(WindowNetKind::RangeClassifier, 2)));
-    nets.insert("refiner_mask.7".into(), NetConfig::Window(window(WindowNetKind::RefinerMask, 16)));
+    nets.insert(
+        "corners".into(),
+        NetConfig::Window(window(WindowNetKind::Corners, 16)),
+    );
+    nets.insert(
+        "classifier.7".into(),
+        NetConfig::Window(window(WindowNetKind::RangeClassifier, 2)),
+    );
+    nets.insert(
+        "refiner_mask.7".into(),
+        NetConfig::Window(window(WindowNetKind::RefinerMask, 16)),
+    );
     WeightsMeta {
         version: FORMAT_VERSION.into(),
         nets,
@@ -66,7 +86,10 @@ fn tiny_meta() -> WeightsMeta {
             mirror_plane: Some(MirrorPlaneSpec::X),
         }],
         input: InputSpec::default(),
-        window_rule: WindowRuleSpec { margin: 1.4, size_px: 16 },
+        window_rule: WindowRuleSpec {
+            margin: 1.4,
+            size_px: 16,
+        },
         thresholds: Thresholds::default(),
         provenance: serde_json::json!({"command": "cargo run -p bb8-candle --example make_fixtures", "data": "random init, seed-free"}),
     }
@@ -85,8 +108,11 @@ fn tiny_nets(meta: &WeightsMeta) -> BTreeMap<String, VarMap> {
 
 /// Serialises raw tensors and metadata without any checks (for broken fixtures).
 fn write_raw(path: &Path, tensors: &[(String, Tensor)], meta: &HashMap<String, String>) {
-    let bytes = safetensors::serialize(tensors.iter().map(|(n, t)| (n.as_str(), t)), Some(meta.clone()))
-        .expect("serialize");
+    let bytes = safetensors::serialize(
+        tensors.iter().map(|(n, t)| (n.as_str(), t)),
+        Some(meta.clone()),
+    )
+    .expect("serialize");
     std::fs::write(path, bytes).expect("write fixture");
 }
 
@@ -105,30 +131,60 @@ fn main() {
     let dir = std::env::args()
         .nth(1)
         .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../weights_format/fixtures"));
+        .unwrap_or_else(|| {
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../weights_format/fixtures")
+        });
     std::fs::create_dir_all(&dir).expect("create fixture dir");
     let meta = tiny_meta();
     let nets = tiny_nets(&meta);
-    write_weights(&dir.join("valid.safetensors"), &meta, &nets, StoreDtype::F32).expect("valid");
-    write_weights(&dir.join("valid_f16.safetensors"), &meta, &nets, StoreDtype::F16).expect("valid f16");
+    write_weights(
+        &dir.join("valid.safetensors"),
+        &meta,
+        &nets,
+        StoreDtype::F32,
+    )
+    .expect("valid");
+    write_weights(
+        &dir.join("valid_f16.safetensors"),
+        &meta,
+        &nets,
+        StoreDtype::F16,
+    )
+    .expect("valid f16");
     let good_map = meta.to_map().expect("meta map");
     let tensors = all_tensors(&nets);
 
     // Truncated: the valid file cut in the middle of its data.
     let valid = std::fs::read(dir.join("valid.safetensors")).expect("read valid");
-    std::fs::write(dir.join("truncated.safetensors"), &valid[..valid.len() * 2 / 3]).expect("write");
+    std::fs::write(
+        dir.join("truncated.safetensors"),
+        &valid[..valid.len() * 2 / 3],
+    )
+    .expect("write");
     // Not safetensors at all.
-    std::fs::write(dir.join("garbage.safetensors"), b"PLY? no: this is not a weights file").expect("write");
+    std::fs::write(
+        dir.join("garbage.safetensors"),
+        b"PLY? no: this is not a weights file",
+    )
+    .expect("write");
 
     let with = |key: &str, value: &str| {
         let mut m = good_map.clone();
         m.insert(key.into(), value.into());
         m
     };
-    write_raw(&dir.join("unknown_version.safetensors"), &tensors, &with("bb8.format_version", "2.0"));
+    write_raw(
+        &dir.join("unknown_version.safetensors"),
+        &tensors,
+        &with("bb8.format_version", "2.0"),
+    );
     let mut no_objects = good_map.clone();
     no_objects.remove("bb8.objects");
-    write_raw(&dir.join("missing_metadata.safetensors"), &tensors, &no_objects);
+    write_raw(
+        &dir.join("missing_metadata.safetensors"),
+        &tensors,
+        &no_objects,
+    );
     // Inconsistent: the coarse net claims 2 objects for a 1-object set.
     let mut bad_nets = meta.nets.clone();
     if let Some(NetConfig::Seg(c)) = bad_nets.get_mut("coarse") {
@@ -153,7 +209,10 @@ fn main() {
     missing.retain(|(n, _)| n != "corners.fc.1.bias");
     write_raw(&dir.join("missing_tensor.safetensors"), &missing, &good_map);
     let mut extra = tensors.clone();
-    extra.push(("corners.fc.9.weight".into(), Tensor::zeros((2, 2), DType::F32, &dev).expect("t")));
+    extra.push((
+        "corners.fc.9.weight".into(),
+        Tensor::zeros((2, 2), DType::F32, &dev).expect("t"),
+    ));
     write_raw(&dir.join("extra_tensor.safetensors"), &extra, &good_map);
     let mut shape = tensors.clone();
     for (n, t) in &mut shape {

@@ -84,17 +84,28 @@ impl fmt::Display for Error {
             Self::BadFile { what } => write!(f, "not a valid weights file: {what}"),
             Self::MissingTensor { name } => write!(f, "weights file lacks tensor `{name}`"),
             Self::ExtraTensor { name } => {
-                write!(f, "weights file has tensor `{name}`, which the architecture does not use")
+                write!(
+                    f,
+                    "weights file has tensor `{name}`, which the architecture does not use"
+                )
             }
             Self::BadShape {
                 name,
                 expected,
                 got,
-            } => write!(f, "tensor `{name}` has shape {got:?}, the architecture needs {expected:?}"),
+            } => write!(
+                f,
+                "tensor `{name}` has shape {got:?}, the architecture needs {expected:?}"
+            ),
             Self::BadDtype { name, got } => {
-                write!(f, "tensor `{name}` has dtype {got}; only F32 and F16 are supported")
+                write!(
+                    f,
+                    "tensor `{name}` has dtype {got}; only F32 and F16 are supported"
+                )
             }
-            Self::NonFiniteWeights { name } => write!(f, "tensor `{name}` holds NaN or infinite values"),
+            Self::NonFiniteWeights { name } => {
+                write!(f, "tensor `{name}` holds NaN or infinite values")
+            }
             Self::BadMetadata { key, what } => write!(f, "metadata `{key}`: {what}"),
             Self::BadInput { what } => write!(f, "invalid input: {what}"),
         }

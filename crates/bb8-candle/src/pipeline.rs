@@ -19,7 +19,9 @@ use bb8_core::nalgebra::Point2;
 use bb8_core::resample::{resample_rgb8, ResampleSpec};
 use bb8_core::symmetry::PoseRange;
 use bb8_core::window::Window;
-use bb8_core::{epnp_corners, Box2, Corners2, Corners3, EpnpConfig, Intrinsics, ObjToCam, Symmetry};
+use bb8_core::{
+    epnp_corners, Box2, Corners2, Corners3, EpnpConfig, Intrinsics, ObjToCam, Symmetry,
+};
 use candle_core::{Module, Tensor, D};
 
 use crate::nets::{SegNet, WindowNet};
@@ -60,7 +62,12 @@ pub struct StageTimings {
 impl StageTimings {
     /// Sum of the stages [s].
     pub fn total_s(&self) -> f64 {
-        self.resize_s + self.coarse_s + self.fine_s + self.classifier_s + self.corners_s + self.pnp_s
+        self.resize_s
+            + self.coarse_s
+            + self.fine_s
+            + self.classifier_s
+            + self.corners_s
+            + self.pnp_s
     }
 }
 
@@ -127,13 +134,19 @@ impl Bb8 {
         let seg = |key: &str| -> Result<SegNet> {
             match meta.nets.get(key) {
                 Some(NetConfig::Seg(c)) => Ok(SegNet::load(w.var_builder(key), c)?),
-                _ => Err(Error::metadata("bb8.nets", format!("`{key}` must be a segmentation net"))),
+                _ => Err(Error::metadata(
+                    "bb8.nets",
+                    format!("`{key}` must be a segmentation net"),
+                )),
             }
         };
         let window = |key: &str| -> Result<WindowNet> {
             match meta.nets.get(key) {
                 Some(NetConfig::Window(c)) => Ok(WindowNet::load(w.var_builder(key), c)?),
-                _ => Err(Error::metadata("bb8.nets", format!("`{key}` must be a window net"))),
+                _ => Err(Error::metadata(
+                    "bb8.nets",
+                    format!("`{key}` must be a window net"),
+                )),
             }
         };
         let mut classifiers = BTreeMap::new();
@@ -174,7 +187,12 @@ impl Bb8 {
 
     /// Estimates the poses of the visible objects in `image` taken with
     /// intrinsics `k`. Objects that are not found are absent from the result.
-    pub fn estimate(&self, image: &ImageRgb8<'_>, k: &Intrinsics, opts: &EstimateOptions) -> Result<Vec<Estimate>> {
+    pub fn estimate(
+        &self,
+        image: &ImageRgb8<'_>,
+        k: &Intrinsics,
+        opts: &EstimateOptions,
+    ) -> Result<Vec<Estimate>> {
         k.validate()?;
         ImageRgb8::new(image.data, image.width, image.height)?;
         let wanted: Vec<usize> = match &opts.objects {
@@ -195,7 +213,15 @@ impl Bb8 {
                 .iter()
                 .map(|&i| {
                     let b = boxes.get(&self.objects[i].info.obj_id).copied();
-                    (i, b.map(|b| Located { center_px: b.center(), box_px: b, score: 1.0, fine_s: 0.0 }))
+                    (
+                        i,
+                        b.map(|b| Located {
+                            center_px: b.center(),
+                            box_px: b,
+                            score: 1.0,
+                            fine_s: 0.0,
+                        }),
+                    )
                 })
                 .collect(),
             None => self.locate(image, &wanted, &mut shared)?,
@@ -213,7 +239,12 @@ impl Bb8 {
     }
 
     /// Coarse-to-fine segmentation of every wanted object (paper §3.1).
-    fn locate(&self, image: &ImageRgb8<'_>, wanted: &[usize], t: &mut StageTimings) -> Result<Vec<(usize, Option<Located>)>> {
+    fn locate(
+        &self,
+        image: &ImageRgb8<'_>,
+        wanted: &[usize],
+        t: &mut StageTimings,
+    ) -> Result<Vec<(usize, Option<Located>)>> {
         let [sw, sh] = self.meta.input.seg_input_wh;
         let t0 = Instant::now();
         let mut seg_rgb = vec![0u8; sw * sh * 3];
@@ -262,7 +293,9 @@ impl Bb8 {
         let mut labels = vec![0u32; fine_grid.cell_count()?];
         let mut stack = vec![0u32; labels.len()];
         let lab = label_components(&mask, grid, Connectivity::Eight, &mut labels, &mut stack)?;
-        let Some(c) = lab.largest else { return Ok(None) };
+        let Some(c) = lab.largest else {
+            return Ok(None);
+        };
         if (c.cell_count as u32) < th.min_coarse_cells {
             return Ok(None);
         }
@@ -292,14 +325,26 @@ impl Bb8 {
             }
         }
         let mut fine_mask = vec![false; fine_probs.len()];
-        threshold(&fine_probs, fine_grid, f64::from(th.tau_fine), &mut fine_mask)?;
+        threshold(
+            &fine_probs,
+            fine_grid,
+            f64::from(th.tau_fine),
+            &mut fine_mask,
+        )?;
         let mut fine_labels = vec![0u32; fine_probs.len()];
-        let fl = label_components(&fine_mask, fine_grid, Connectivity::Eight, &mut fine_labels, &mut stack)?;
-        let (comp, comp_grid, probs, comp_labels): (Component, GridSize, &[f32], &[u32]) = match fl.largest {
-            Some(f) => (f, fine_grid, &fine_probs, &fine_labels),
-            // The fine net rejected every cell: fall back to the coarse component.
-            None => (c, grid, coarse_probs, &labels[..n]),
-        };
+        let fl = label_components(
+            &fine_mask,
+            fine_grid,
+            Connectivity::Eight,
+            &mut fine_labels,
+            &mut stack,
+        )?;
+        let (comp, comp_grid, probs, comp_labels): (Component, GridSize, &[f32], &[u32]) =
+            match fl.largest {
+                Some(f) => (f, fine_grid, &fine_probs, &fine_labels),
+                // The fine net rejected every cell: fall back to the coarse component.
+                None => (c, grid, coarse_probs, &labels[..n]),
+            };
         let sum: f32 = probs
             .iter()
             .zip(comp_labels)
@@ -332,7 +377,13 @@ impl Bb8 {
         let t0 = Instant::now();
         let range = match self.classifiers.get(&obj.info.obj_id) {
             Some(k_net) if obj.symmetry != Symmetry::None => {
-                resample_rgb8(image.data, image.width, image.height, &window.resample_spec(false), &mut win_rgb)?;
+                resample_rgb8(
+                    image.data,
+                    image.width,
+                    image.height,
+                    &window.resample_spec(false),
+                    &mut win_rgb,
+                )?;
                 let logits = k_net.forward(&rgb8_to_tensor(&win_rgb, s, s, &self.meta.input)?)?;
                 let r = logits.argmax(D::Minus1)?.squeeze(0)?.to_scalar::<u32>()?;
                 Some(PoseRange::from_index(r as u8)?)
@@ -342,8 +393,16 @@ impl Bb8 {
         t.classifier_s = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let mirrored = range.is_some_and(PoseRange::mirrored);
-        resample_rgb8(image.data, image.width, image.height, &window.resample_spec(mirrored), &mut win_rgb)?;
-        let out = self.corners.forward(&rgb8_to_tensor(&win_rgb, s, s, &self.meta.input)?)?;
+        resample_rgb8(
+            image.data,
+            image.width,
+            image.height,
+            &window.resample_spec(mirrored),
+            &mut win_rgb,
+        )?;
+        let out = self
+            .corners
+            .forward(&rgb8_to_tensor(&win_rgb, s, s, &self.meta.input)?)?;
         let v = out.squeeze(0)?.to_vec1::<f32>()?;
         let mut corners_win: Corners2 = core::array::from_fn(|c| {
             let (u, w) = (v[16 * i + 2 * c], v[16 * i + 2 * c + 1]);
@@ -355,13 +414,18 @@ impl Bb8 {
         let corners_px = window.corners_to_image(&corners_win);
         t.corners_s = t1.elapsed().as_secs_f64();
         let t2 = Instant::now();
-        if corners_px.iter().any(|p| !(p.x.is_finite() && p.y.is_finite())) {
+        if corners_px
+            .iter()
+            .any(|p| !(p.x.is_finite() && p.y.is_finite()))
+        {
             return Err(Error::input("the corner net produced non-finite corners"));
         }
         let sol = match epnp_corners(&obj.corners_obj, &corners_px, k, &self.epnp) {
             Ok(s) => s,
             // Corners that no pose in front of the camera explains: no estimate.
-            Err(bb8_core::GeomError::BehindCamera | bb8_core::GeomError::Degenerate) => return Ok(None),
+            Err(bb8_core::GeomError::BehindCamera | bb8_core::GeomError::Degenerate) => {
+                return Ok(None)
+            }
             Err(e) => return Err(e.into()),
         };
         let pose = match range {

@@ -21,7 +21,9 @@ impl<'a> ImageRgb8<'a> {
     /// both sizes are at least 2.
     pub fn new(data: &'a [u8], width: usize, height: usize) -> Result<Self> {
         if width < 2 || height < 2 {
-            return Err(Error::input(format!("image is {width}x{height}; at least 2x2 is needed")));
+            return Err(Error::input(format!(
+                "image is {width}x{height}; at least 2x2 is needed"
+            )));
         }
         let needed = width
             .checked_mul(height)
@@ -33,7 +35,11 @@ impl<'a> ImageRgb8<'a> {
                 data.len()
             )));
         }
-        Ok(Self { data, width, height })
+        Ok(Self {
+            data,
+            width,
+            height,
+        })
     }
 }
 
@@ -47,7 +53,11 @@ pub fn rgb8_to_tensor(rgb: &[u8], w: usize, h: usize, spec: &InputSpec) -> Resul
 pub fn rgb8_to_planes(rgb: &[u8], w: usize, h: usize, spec: &InputSpec) -> Result<Vec<f32>> {
     let n = w * h;
     if rgb.len() != n * 3 {
-        return Err(Error::input(format!("buffer has {} bytes, {w}x{h} RGB8 needs {}", rgb.len(), n * 3)));
+        return Err(Error::input(format!(
+            "buffer has {} bytes, {w}x{h} RGB8 needs {}",
+            rgb.len(),
+            n * 3
+        )));
     }
     let mut out = vec![0.0f32; 3 * n];
     for c in 0..3 {
@@ -64,7 +74,9 @@ pub fn rgb8_to_planes(rgb: &[u8], w: usize, h: usize, spec: &InputSpec) -> Resul
 /// A single-channel u8 mask (0 or 255, or 0/1) → planar f32 in [-1, 1]
 /// (0 → −1, non-zero → 1), the rendering channel of the mask refiner.
 pub fn mask_to_plane(mask: &[u8]) -> Vec<f32> {
-    mask.iter().map(|&m| if m > 0 { 1.0 } else { -1.0 }).collect()
+    mask.iter()
+        .map(|&m| if m > 0 { 1.0 } else { -1.0 })
+        .collect()
 }
 
 #[cfg(test)]

@@ -123,30 +123,49 @@ impl ObjectInfo {
     /// handling and the mirror plane.
     pub fn symmetry(&self) -> Result<bb8_core::Symmetry> {
         use bb8_core::symmetry::ContinuousSymmetry as CoreCont;
-        let bad = |what: String| Error::metadata(keys::OBJECTS, format!("object {}: {what}", self.obj_id));
+        let bad = |what: String| {
+            Error::metadata(keys::OBJECTS, format!("object {}: {what}", self.obj_id))
+        };
         if self.symmetry_handling == SymmetryHandling::None {
             return Ok(bb8_core::Symmetry::None);
         }
-        let plane = self.mirror_plane.ok_or_else(|| bad("a symmetric object needs `mirror_plane`".into()))?;
+        let plane = self
+            .mirror_plane
+            .ok_or_else(|| bad("a symmetric object needs `mirror_plane`".into()))?;
         let cont: Vec<CoreCont> = self
             .symmetries_continuous
             .iter()
-            .map(|c| CoreCont { axis: c.axis, offset_mm: c.offset_mm })
+            .map(|c| CoreCont {
+                axis: c.axis,
+                offset_mm: c.offset_mm,
+            })
             .collect();
         let s = bb8_core::Symmetry::from_bop(&self.symmetries_discrete, &cont, plane.into())
             .map_err(|e| bad(format!("symmetry: {e}")))?;
         let s = match self.symmetry_handling {
-            SymmetryHandling::FourRanges => s.into_nearly_symmetric().map_err(|e| bad(format!("symmetry: {e}")))?,
+            SymmetryHandling::FourRanges => s
+                .into_nearly_symmetric()
+                .map_err(|e| bad(format!("symmetry: {e}")))?,
             _ => s,
         };
         let ok = matches!(
             (self.symmetry_handling, &s),
-            (SymmetryHandling::TwoRanges, bb8_core::Symmetry::Discrete { .. })
-                | (SymmetryHandling::Revolution, bb8_core::Symmetry::Revolution { .. })
-                | (SymmetryHandling::FourRanges, bb8_core::Symmetry::NearlySymmetric { .. })
+            (
+                SymmetryHandling::TwoRanges,
+                bb8_core::Symmetry::Discrete { .. }
+            ) | (
+                SymmetryHandling::Revolution,
+                bb8_core::Symmetry::Revolution { .. }
+            ) | (
+                SymmetryHandling::FourRanges,
+                bb8_core::Symmetry::NearlySymmetric { .. }
+            )
         );
         if !ok {
-            return Err(bad(format!("the BOP symmetries do not describe `{:?}` handling", self.symmetry_handling)));
+            return Err(bad(format!(
+                "the BOP symmetries do not describe `{:?}` handling",
+                self.symmetry_handling
+            )));
         }
         Ok(s)
     }
@@ -296,7 +315,9 @@ impl WeightsMeta {
             .split('.')
             .next()
             .and_then(|m| m.parse().ok())
-            .ok_or_else(|| Error::metadata(keys::VERSION, format!("`{version}` is not major.minor")))?;
+            .ok_or_else(|| {
+                Error::metadata(keys::VERSION, format!("`{version}` is not major.minor"))
+            })?;
         if major != FORMAT_MAJOR {
             return Err(Error::metadata(
                 keys::VERSION,
@@ -305,7 +326,10 @@ impl WeightsMeta {
         }
         let order = get(keys::CORNER_ORDER)?;
         if order != CORNER_ORDER {
-            return Err(Error::metadata(keys::CORNER_ORDER, format!("`{order}` is not `{CORNER_ORDER}`")));
+            return Err(Error::metadata(
+                keys::CORNER_ORDER,
+                format!("`{order}` is not `{CORNER_ORDER}`"),
+            ));
         }
         fn parse<T: serde::de::DeserializeOwned>(key: &str, s: &str) -> Result<T> {
             serde_json::from_str(s).map_err(|e| Error::metadata(key, e.to_string()))
@@ -332,9 +356,18 @@ impl WeightsMeta {
         m.insert(keys::NETS.into(), json(keys::NETS, &self.nets)?);
         m.insert(keys::OBJECTS.into(), json(keys::OBJECTS, &self.objects)?);
         m.insert(keys::INPUT.into(), json(keys::INPUT, &self.input)?);
-        m.insert(keys::WINDOW_RULE.into(), json(keys::WINDOW_RULE, &self.window_rule)?);
-        m.insert(keys::THRESHOLDS.into(), json(keys::THRESHOLDS, &self.thresholds)?);
-        m.insert(keys::PROVENANCE.into(), json(keys::PROVENANCE, &self.provenance)?);
+        m.insert(
+            keys::WINDOW_RULE.into(),
+            json(keys::WINDOW_RULE, &self.window_rule)?,
+        );
+        m.insert(
+            keys::THRESHOLDS.into(),
+            json(keys::THRESHOLDS, &self.thresholds)?,
+        );
+        m.insert(
+            keys::PROVENANCE.into(),
+            json(keys::PROVENANCE, &self.provenance)?,
+        );
         Ok(m)
     }
 
@@ -347,24 +380,40 @@ impl WeightsMeta {
         let mut ids = std::collections::BTreeSet::new();
         for o in &self.objects {
             if !ids.insert(o.obj_id) {
-                return Err(Error::metadata(keys::OBJECTS, format!("object id {} appears twice", o.obj_id)));
+                return Err(Error::metadata(
+                    keys::OBJECTS,
+                    format!("object id {} appears twice", o.obj_id),
+                ));
             }
             check_object(o)?;
         }
         let in_spec = &self.input;
-        if in_spec.std_rgb.iter().chain(&in_spec.mean_rgb).any(|v| !v.is_finite())
+        if in_spec
+            .std_rgb
+            .iter()
+            .chain(&in_spec.mean_rgb)
+            .any(|v| !v.is_finite())
             || in_spec.std_rgb.iter().any(|&s| s <= 0.0)
             || in_spec.seg_input_wh.contains(&0)
         {
-            return Err(Error::metadata(keys::INPUT, "mean/std must be finite, std > 0, sizes > 0"));
+            return Err(Error::metadata(
+                keys::INPUT,
+                "mean/std must be finite, std > 0, sizes > 0",
+            ));
         }
         let w = &self.window_rule;
         if !(w.margin.is_finite() && w.margin > 0.0) || w.size_px == 0 {
-            return Err(Error::metadata(keys::WINDOW_RULE, "margin must be > 0 and size_px > 0"));
+            return Err(Error::metadata(
+                keys::WINDOW_RULE,
+                "margin must be > 0 and size_px > 0",
+            ));
         }
         let t = &self.thresholds;
         if !(0.0..=1.0).contains(&t.tau_coarse) || !(0.0..=1.0).contains(&t.tau_fine) {
-            return Err(Error::metadata(keys::THRESHOLDS, "thresholds must lie in [0, 1]"));
+            return Err(Error::metadata(
+                keys::THRESHOLDS,
+                "thresholds must lie in [0, 1]",
+            ));
         }
         for (key, cfg) in &self.nets {
             let role = NetRole::parse(key)
@@ -387,18 +436,23 @@ impl WeightsMeta {
                         NetRole::Corners => (WindowNetKind::Corners, 16 * n_obj),
                         NetRole::Direct => (WindowNetKind::Direct, 6 * n_obj),
                         NetRole::Classifier(id) => {
-                            let o = self.object(id).ok_or_else(|| bad(format!("no object {id}")))?;
+                            let o = self
+                                .object(id)
+                                .ok_or_else(|| bad(format!("no object {id}")))?;
                             let n = match o.symmetry_handling {
                                 SymmetryHandling::TwoRanges | SymmetryHandling::Revolution => 2,
                                 SymmetryHandling::FourRanges => 4,
                                 SymmetryHandling::None => {
-                                    return Err(bad(format!("object {id} has no symmetry handling")))
+                                    return Err(bad(format!(
+                                        "object {id} has no symmetry handling"
+                                    )))
                                 }
                             };
                             (WindowNetKind::RangeClassifier, n)
                         }
                         NetRole::RefinerMask(id) | NetRole::RefinerColor(id) => {
-                            self.object(id).ok_or_else(|| bad(format!("no object {id}")))?;
+                            self.object(id)
+                                .ok_or_else(|| bad(format!("no object {id}")))?;
                             let kind = if matches!(role, NetRole::RefinerMask(_)) {
                                 WindowNetKind::RefinerMask
                             } else {
@@ -425,7 +479,10 @@ impl WeightsMeta {
         }
         for required in ["coarse", "fine", "corners"] {
             if !self.nets.contains_key(required) {
-                return Err(Error::metadata(keys::NETS, format!("the `{required}` net is required")));
+                return Err(Error::metadata(
+                    keys::NETS,
+                    format!("the `{required}` net is required"),
+                ));
             }
         }
         Ok(())
@@ -451,23 +508,35 @@ fn check_object(o: &ObjectInfo) -> Result<()> {
         .map_err(|e| Error::metadata(key, format!("object {}: box: {e}", o.obj_id)))?;
     for (c, stored) in bbox.corners().iter().zip(&o.corners_mm) {
         let d = (c.coords - bb8_core::nalgebra::Vector3::from(*stored)).amax();
-        if !(d <= CORNER_TOL_MM) {
+        if d.is_nan() || d > CORNER_TOL_MM {
             return Err(Error::metadata(
                 key,
-                format!("object {}: corners_mm do not match the box in {CORNER_ORDER} order", o.obj_id),
+                format!(
+                    "object {}: corners_mm do not match the box in {CORNER_ORDER} order",
+                    o.obj_id
+                ),
             ));
         }
     }
     if !(o.diameter_mm.is_finite() && o.diameter_mm > 0.0) {
-        return Err(Error::metadata(key, format!("object {}: diameter must be > 0", o.obj_id)));
+        return Err(Error::metadata(
+            key,
+            format!("object {}: diameter must be > 0", o.obj_id),
+        ));
     }
-    let finite = o.symmetries_discrete.iter().flatten().all(|v| v.is_finite())
-        && o
-            .symmetries_continuous
+    let finite = o
+        .symmetries_discrete
+        .iter()
+        .flatten()
+        .all(|v| v.is_finite())
+        && o.symmetries_continuous
             .iter()
             .all(|c| c.axis.iter().chain(&c.offset_mm).all(|v| v.is_finite()));
     if !finite {
-        return Err(Error::metadata(key, format!("object {}: non-finite symmetry", o.obj_id)));
+        return Err(Error::metadata(
+            key,
+            format!("object {}: non-finite symmetry", o.obj_id),
+        ));
     }
     o.symmetry()?;
     Ok(())
@@ -500,11 +569,18 @@ impl WeightsFile {
     pub fn from_bytes(bytes: &[u8]) -> Result<Self> {
         if bytes.len() > MAX_FILE_BYTES {
             return Err(Error::BadFile {
-                what: format!("{} bytes is larger than the {MAX_FILE_BYTES}-byte limit", bytes.len()),
+                what: format!(
+                    "{} bytes is larger than the {MAX_FILE_BYTES}-byte limit",
+                    bytes.len()
+                ),
             });
         }
-        let st = SafeTensors::deserialize(bytes).map_err(|e| Error::BadFile { what: e.to_string() })?;
-        let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| Error::BadFile { what: e.to_string() })?;
+        let st = SafeTensors::deserialize(bytes).map_err(|e| Error::BadFile {
+            what: e.to_string(),
+        })?;
+        let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| Error::BadFile {
+            what: e.to_string(),
+        })?;
         let map = header
             .metadata()
             .as_ref()
@@ -535,16 +611,25 @@ impl WeightsFile {
     /// Reads and checks a weights file from disk.
     pub fn read(path: &Path) -> Result<Self> {
         let len = std::fs::metadata(path)
-            .map_err(|e| Error::BadFile { what: format!("{}: {e}", path.display()) })?
+            .map_err(|e| Error::BadFile {
+                what: format!("{}: {e}", path.display()),
+            })?
             .len();
         if len > MAX_FILE_BYTES as u64 {
             return Err(Error::BadFile {
-                what: format!("{}: {len} bytes is larger than the {MAX_FILE_BYTES}-byte limit", path.display()),
+                what: format!(
+                    "{}: {len} bytes is larger than the {MAX_FILE_BYTES}-byte limit",
+                    path.display()
+                ),
             });
         }
-        let bytes = std::fs::read(path).map_err(|e| Error::BadFile { what: format!("{}: {e}", path.display()) })?;
+        let bytes = std::fs::read(path).map_err(|e| Error::BadFile {
+            what: format!("{}: {e}", path.display()),
+        })?;
         Self::from_bytes(&bytes).map_err(|e| match e {
-            Error::BadFile { what } => Error::BadFile { what: format!("{}: {what}", path.display()) },
+            Error::BadFile { what } => Error::BadFile {
+                what: format!("{}: {what}", path.display()),
+            },
             other => other,
         })
     }
@@ -596,7 +681,10 @@ pub fn expected_shapes(meta: &WeightsMeta) -> Result<BTreeMap<String, Vec<usize>
     for (key, cfg) in &meta.nets {
         let vm = VarMap::new();
         build_net(&vm, cfg)?;
-        let data = vm.data().lock().map_err(|_| Error::input("var map lock poisoned"))?;
+        let data = vm
+            .data()
+            .lock()
+            .map_err(|_| Error::input("var map lock poisoned"))?;
         for (name, var) in data.iter() {
             out.insert(format!("{key}.{name}"), var.dims().to_vec());
         }
@@ -643,7 +731,10 @@ pub fn write_weights(
     meta.validate()?;
     let mut tensors: Vec<(String, Tensor)> = Vec::new();
     for (key, vm) in nets {
-        let data = vm.data().lock().map_err(|_| Error::input("var map lock poisoned"))?;
+        let data = vm
+            .data()
+            .lock()
+            .map_err(|_| Error::input("var map lock poisoned"))?;
         for (name, var) in data.iter() {
             let t = var.as_tensor().clone();
             let t = match dtype {
@@ -668,15 +759,27 @@ pub fn write_weights(
             Some(_) => {}
         }
     }
-    if let Some(name) = expected.keys().find(|n| !tensors.iter().any(|(m, _)| m == *n)) {
+    if let Some(name) = expected
+        .keys()
+        .find(|n| !tensors.iter().any(|(m, _)| m == *n))
+    {
         return Err(Error::MissingTensor { name: name.clone() });
     }
-    let bytes = safetensors::serialize(tensors.iter().map(|(n, t)| (n.as_str(), t)), Some(meta.to_map()?))
-        .map_err(|e| Error::BadFile { what: e.to_string() })?;
+    let bytes = safetensors::serialize(
+        tensors.iter().map(|(n, t)| (n.as_str(), t)),
+        Some(meta.to_map()?),
+    )
+    .map_err(|e| Error::BadFile {
+        what: e.to_string(),
+    })?;
     let tmp = path.with_extension("safetensors.partial");
-    std::fs::write(&tmp, &bytes).map_err(|e| Error::BadFile { what: format!("{}: {e}", tmp.display()) })?;
+    std::fs::write(&tmp, &bytes).map_err(|e| Error::BadFile {
+        what: format!("{}: {e}", tmp.display()),
+    })?;
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
-        Error::BadFile { what: format!("{}: {e}", path.display()) }
+        Error::BadFile {
+            what: format!("{}: {e}", path.display()),
+        }
     })
 }

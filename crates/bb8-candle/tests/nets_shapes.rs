@@ -1,5 +1,7 @@
 //! Output shapes and FLOP counts of the net presets.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use bb8_candle::nets::{SegNet, SegNetConfig, WindowNet, WindowNetConfig};
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{VarBuilder, VarMap};
@@ -24,7 +26,10 @@ fn fine_net_has_stride_8() {
     let net = SegNet::load(vb, &cfg).unwrap();
     let x = Tensor::zeros((1, 3, 64, 96), DType::F32, &Device::Cpu).unwrap();
     assert_eq!(net.forward(&x).unwrap().dims(), &[1, 1, 8, 12]);
-    println!("fine_tiny on 64x96: {:.2} MFLOP", cfg.flops(64, 96) as f64 / 1e6);
+    println!(
+        "fine_tiny on 64x96: {:.2} MFLOP",
+        cfg.flops(64, 96) as f64 / 1e6
+    );
 }
 
 #[test]
@@ -40,7 +45,8 @@ fn window_nets_give_their_output_sizes() {
         let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
         let net = WindowNet::load(vb, &cfg).unwrap();
         let c = cfg.kind.in_channels();
-        let x = Tensor::zeros((2, c, cfg.input_px, cfg.input_px), DType::F32, &Device::Cpu).unwrap();
+        let x =
+            Tensor::zeros((2, c, cfg.input_px, cfg.input_px), DType::F32, &Device::Cpu).unwrap();
         assert_eq!(net.forward(&x).unwrap().dims(), &[2, cfg.out_dim]);
         println!("{:?}: {:.1} MFLOP", cfg.kind, cfg.flops() as f64 / 1e6);
     }

@@ -12,8 +12,8 @@
 mod error;
 mod score;
 mod synth;
-mod train;
 mod table;
+mod train;
 
 use std::io::Write;
 use std::process::ExitCode;

@@ -8,7 +8,9 @@ use std::path::{Path, PathBuf};
 
 use bb8_candle::nets::{SegNetConfig, WindowNetConfig};
 use bb8_data::bop::read_models_info;
-use bb8_data::synth::{default_occluders, load_bop_objects, BackgroundBank, SceneConfig, SceneGenerator, WindowRule};
+use bb8_data::synth::{
+    default_occluders, load_bop_objects, BackgroundBank, SceneConfig, SceneGenerator, WindowRule,
+};
 use bb8_train::recipe::{meta_for, train_all, NetSteps, TrainPlan};
 use clap::Args;
 
@@ -20,7 +22,9 @@ fn assets_dir() -> PathBuf {
 
 /// Options of `bb8 train`.
 #[derive(Debug, Args)]
-#[command(after_help = "Example (a quick run for one object):\n  bb8 train --objects 1 --out ape.safetensors --corner-steps 2000 --seg-steps 500")]
+#[command(
+    after_help = "Example (a quick run for one object):\n  bb8 train --objects 1 --out ape.safetensors --corner-steps 2000 --seg-steps 500"
+)]
 pub struct TrainArgs {
     /// BOP models folder (models_info.json, obj_XXXXXX.ply) [default: the bundled LM-O models]
     #[arg(long)]
@@ -76,19 +80,30 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
     }
     match args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         Some(p) if !p.is_dir() => {
-            return Err(CliError::input(format!("{}: output folder does not exist", p.display())))
+            return Err(CliError::input(format!(
+                "{}: output folder does not exist",
+                p.display()
+            )))
         }
         _ => {}
     }
     let assets = assets_dir();
-    let models = args.models.clone().unwrap_or_else(|| assets.join("lmo/models"));
+    let models = args
+        .models
+        .clone()
+        .unwrap_or_else(|| assets.join("lmo/models"));
     if !models.is_dir() {
-        return Err(CliError::input(format!("{}: models folder not found", models.display())));
+        return Err(CliError::input(format!(
+            "{}: models folder not found",
+            models.display()
+        )));
     }
     let objects = load_bop_objects(&models, Some(&args.objects))?;
     let infos = read_models_info(models.join("models_info.json"))?;
-    let discrete: BTreeMap<u32, Vec<[f64; 16]>> =
-        infos.iter().map(|(k, v)| (*k, v.symmetries_discrete.clone())).collect();
+    let discrete: BTreeMap<u32, Vec<[f64; 16]>> = infos
+        .iter()
+        .map(|(k, v)| (*k, v.symmetries_discrete.clone()))
+        .collect();
     let backgrounds = BackgroundBank::load_dir(&assets.join("backgrounds"))?;
     let occluders = default_occluders(&assets, &assets.join("lmo/models"), &args.objects)?;
     let cfg = SceneConfig::lmo().window(WindowRule::default().size_px(args.window_px));
@@ -118,9 +133,14 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
         seed: args.seed,
         refiners: args.refiner_steps > 0,
         val_samples: args.val_samples,
-        checkpoint_dir: Some(args.checkpoints.clone().unwrap_or_else(|| args.out.with_extension("ckpt"))),
+        checkpoint_dir: Some(
+            args.checkpoints
+                .clone()
+                .unwrap_or_else(|| args.out.with_extension("ckpt")),
+        ),
     };
-    let outcome = train_all(&gen, &mut meta, &plan, &args.out).map_err(|e| CliError::input(format!("training: {e}")))?;
+    let outcome = train_all(&gen, &mut meta, &plan, &args.out)
+        .map_err(|e| CliError::input(format!("training: {e}")))?;
     let w = |e| CliError::io("<stdout>", "writing the summary", e);
     writeln!(out, "net                 steps   seconds   final loss").map_err(w)?;
     for (k, r) in &outcome.reports {

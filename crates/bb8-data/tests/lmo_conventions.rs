@@ -4,6 +4,8 @@
 //! the 20 development images (model-to-camera poses, mm, OpenCV pixels with
 //! centres at integers).
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::Path;
 
 use bb8_core::Intrinsics;

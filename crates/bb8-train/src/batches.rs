@@ -21,7 +21,10 @@ fn err(e: impl std::fmt::Display) -> candle_core::Error {
 }
 
 /// Draws a sample, re-drawing with another index when the object is not visible.
-fn retry<T>(index: u64, mut f: impl FnMut(u64) -> std::result::Result<T, bb8_core::GeomError>) -> Result<T> {
+fn retry<T>(
+    index: u64,
+    mut f: impl FnMut(u64) -> std::result::Result<T, bb8_core::GeomError>,
+) -> Result<T> {
     let mut last = None;
     for r in 0..SAMPLE_RETRIES {
         match f(index + r * RETRY_STRIDE) {
@@ -29,7 +32,9 @@ fn retry<T>(index: u64, mut f: impl FnMut(u64) -> std::result::Result<T, bb8_cor
             Err(e) => last = Some(e),
         }
     }
-    Err(err(format!("no usable sample after {SAMPLE_RETRIES} draws: {last:?}")))
+    Err(err(format!(
+        "no usable sample after {SAMPLE_RETRIES} draws: {last:?}"
+    )))
 }
 
 /// Normalised corner targets (16 values) of a window sample.
@@ -46,7 +51,13 @@ pub fn corner_targets(s: &WindowSample) -> [f32; 16] {
 /// Corner-net batch (Eq. 4): windows of objects `objs` (generator indices,
 /// cycled), targets `[b, 16·n_objects]` with weight 1 on the sample's
 /// object slice.
-pub fn corners(gen: &SceneGenerator, seed: u64, step: u64, batch: usize, spec: &InputSpec) -> Result<Batch> {
+pub fn corners(
+    gen: &SceneGenerator,
+    seed: u64,
+    step: u64,
+    batch: usize,
+    spec: &InputSpec,
+) -> Result<Batch> {
     let n_obj = gen.objects().len();
     let mut input = Vec::new();
     let mut target = vec![0.0f32; batch * 16 * n_obj];
@@ -72,7 +83,14 @@ pub fn corners(gen: &SceneGenerator, seed: u64, step: u64, batch: usize, spec: &
 
 /// Range-classifier batch (§3.3): unmirrored windows of object `oi`,
 /// u32 range labels.
-pub fn classifier(gen: &SceneGenerator, seed: u64, step: u64, batch: usize, oi: usize, spec: &InputSpec) -> Result<Batch> {
+pub fn classifier(
+    gen: &SceneGenerator,
+    seed: u64,
+    step: u64,
+    batch: usize,
+    oi: usize,
+    spec: &InputSpec,
+) -> Result<Batch> {
     let mut input = Vec::new();
     let mut labels = Vec::with_capacity(batch);
     let mut s_px = 0;
@@ -185,11 +203,18 @@ pub fn segmentation(
             Some(_) => {
                 let (_, cov) = &covs[rng.below(covs.len())];
                 let hits: Vec<usize> = (0..cov.len()).filter(|&i| cov[i] > 0.0).collect();
-                let c = if hits.is_empty() { rng.below(cov.len()) } else { hits[rng.below(hits.len())] };
+                let c = if hits.is_empty() {
+                    rng.below(cov.len())
+                } else {
+                    hits[rng.below(hits.len())]
+                };
                 let (x, y) = (c % gw, c / gw);
                 let jx = rng.below(tw);
                 let jy = rng.below(th);
-                ((x + jx).saturating_sub(tw).min(gw - tw), (y + jy).saturating_sub(th).min(gh - th))
+                (
+                    (x + jx).saturating_sub(tw).min(gw - tw),
+                    (y + jy).saturating_sub(th).min(gh - th),
+                )
             }
         };
         let (px0, py0) = (cx0 * stride, cy0 * stride);

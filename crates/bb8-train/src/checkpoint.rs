@@ -58,14 +58,16 @@ impl Checkpoint {
         let mut meta = HashMap::new();
         meta.insert(STEP_KEY.to_string(), opt.step.to_string());
         meta.insert(CONFIG_KEY.to_string(), config_json.to_string());
-        let bytes = safetensors::serialize(tensors.iter().map(|(n, t)| (n.as_str(), t)), Some(meta))
-            .map_err(|e| candle_core::Error::msg(format!("{}: {e}", self.path.display())))?;
+        let bytes =
+            safetensors::serialize(tensors.iter().map(|(n, t)| (n.as_str(), t)), Some(meta))
+                .map_err(|e| candle_core::Error::msg(format!("{}: {e}", self.path.display())))?;
         if let Some(dir) = self.path.parent() {
             std::fs::create_dir_all(dir)
                 .map_err(|e| candle_core::Error::msg(format!("{}: {e}", dir.display())))?;
         }
         let tmp = self.path.with_extension("partial");
-        std::fs::write(&tmp, bytes).map_err(|e| candle_core::Error::msg(format!("{}: {e}", tmp.display())))?;
+        std::fs::write(&tmp, bytes)
+            .map_err(|e| candle_core::Error::msg(format!("{}: {e}", tmp.display())))?;
         std::fs::rename(&tmp, &self.path)
             .map_err(|e| candle_core::Error::msg(format!("{}: {e}", self.path.display())))
     }
@@ -73,11 +75,18 @@ impl Checkpoint {
     /// Loads a checkpoint into `vars` (which must already hold every variable,
     /// as after building the net) and `opt`; returns the step. Refuses a
     /// checkpoint written for another config.
-    pub fn load(&self, vars: &VarMap, opt: &mut AdamW, config_json: &str) -> candle_core::Result<u64> {
+    pub fn load(
+        &self,
+        vars: &VarMap,
+        opt: &mut AdamW,
+        config_json: &str,
+    ) -> candle_core::Result<u64> {
         let bytes = std::fs::read(&self.path)
             .map_err(|e| candle_core::Error::msg(format!("{}: {e}", self.path.display())))?;
-        let bad = |what: String| candle_core::Error::msg(format!("{}: {what}", self.path.display()));
-        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| bad(e.to_string()))?;
+        let bad =
+            |what: String| candle_core::Error::msg(format!("{}: {what}", self.path.display()));
+        let (_, header) =
+            safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| bad(e.to_string()))?;
         let meta = header.metadata().clone().unwrap_or_default();
         let step: u64 = meta
             .get(STEP_KEY)
@@ -98,7 +107,11 @@ impl Checkpoint {
                     opt_state.insert(s.to_string(), t.to_dtype(DType::F32)?);
                 } else if let Some(v) = data.get_mut(n) {
                     if v.dims() != t.dims() {
-                        return Err(bad(format!("`{n}` has shape {:?}, net has {:?}", t.dims(), v.dims())));
+                        return Err(bad(format!(
+                            "`{n}` has shape {:?}, net has {:?}",
+                            t.dims(),
+                            v.dims()
+                        )));
                     }
                     v.set(&t.to_dtype(v.dtype())?)?;
                 } else {

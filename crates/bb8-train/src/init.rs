@@ -11,8 +11,9 @@ use candle_nn::VarMap;
 fn name_stream(name: &str) -> u64 {
     const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
     const FNV_PRIME: u64 = 0x0000_0100_0000_01b3;
-    name.bytes()
-        .fold(FNV_OFFSET, |h, b| (h ^ u64::from(b)).wrapping_mul(FNV_PRIME))
+    name.bytes().fold(FNV_OFFSET, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(FNV_PRIME)
+    })
 }
 
 /// Re-initialises every variable of `vars`: tensors of rank ≥ 2 (conv and
@@ -50,10 +51,20 @@ mod tests {
     fn same_seed_same_weights_and_he_scale() {
         let make = |seed| {
             let vm = VarMap::new();
-            let _ = candle_nn::linear(400, 300, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu)).unwrap();
+            let _ = candle_nn::linear(
+                400,
+                300,
+                VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu),
+            )
+            .unwrap();
             kaiming_init(&vm, seed).unwrap();
             let d = vm.data().lock().unwrap();
-            d["weight"].as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap()
+            d["weight"]
+                .as_tensor()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
         };
         let a = make(1);
         assert_eq!(a, make(1));

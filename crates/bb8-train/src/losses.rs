@@ -44,8 +44,12 @@ pub fn direct_loss(pred: &Tensor, target: &Tensor, translation_weight: f64) -> R
     let k = d / 6;
     let p = pred.reshape((n, k, 6))?;
     let t = target.reshape((n, k, 6))?;
-    let rot = (p.narrow(2, 0, 3)? - t.narrow(2, 0, 3)?)?.sqr()?.sum_all()?;
-    let tra = (p.narrow(2, 3, 3)? - t.narrow(2, 3, 3)?)?.sqr()?.sum_all()?;
+    let rot = (p.narrow(2, 0, 3)? - t.narrow(2, 0, 3)?)?
+        .sqr()?
+        .sum_all()?;
+    let tra = (p.narrow(2, 3, 3)? - t.narrow(2, 3, 3)?)?
+        .sqr()?
+        .sum_all()?;
     (rot + (tra * translation_weight)?)? / (n * k) as f64
 }
 

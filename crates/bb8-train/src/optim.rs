@@ -113,11 +113,15 @@ impl AdamW {
         for s in &mut self.slots {
             for (suffix, dst) in [("m", &mut s.m), ("v", &mut s.v)] {
                 let key = format!("{}.{suffix}", s.name);
-                let t = tensors
-                    .get(&key)
-                    .ok_or_else(|| candle_core::Error::msg(format!("checkpoint lacks optimiser state `{key}`")))?;
+                let t = tensors.get(&key).ok_or_else(|| {
+                    candle_core::Error::msg(format!("checkpoint lacks optimiser state `{key}`"))
+                })?;
                 if t.dims() != s.var.dims() {
-                    candle_core::bail!("optimiser state `{key}` has shape {:?}, var has {:?}", t.dims(), s.var.dims())
+                    candle_core::bail!(
+                        "optimiser state `{key}` has shape {:?}, var has {:?}",
+                        t.dims(),
+                        s.var.dims()
+                    )
                 }
                 *dst = t.clone();
             }
@@ -148,7 +152,8 @@ impl CosineSchedule {
         }
         let span = self.total_steps.saturating_sub(self.warmup_steps).max(1);
         let t = ((step - self.warmup_steps) as f64 / span as f64).min(1.0);
-        self.final_lr + 0.5 * (self.peak_lr - self.final_lr) * (1.0 + (core::f64::consts::PI * t).cos())
+        self.final_lr
+            + 0.5 * (self.peak_lr - self.final_lr) * (1.0 + (core::f64::consts::PI * t).cos())
     }
 }
 
@@ -210,7 +215,10 @@ mod tests {
                     opt = AdamW::new(&named, AdamWParams::default()).unwrap();
                     opt.load_state(&saved, step).unwrap();
                 }
-                let loss = (x.as_tensor().sqr().unwrap() * 3.0).unwrap().sum_all().unwrap();
+                let loss = (x.as_tensor().sqr().unwrap() * 3.0)
+                    .unwrap()
+                    .sum_all()
+                    .unwrap();
                 opt.step(&loss.backward().unwrap()).unwrap();
             }
             x.as_tensor().to_vec1::<f32>().unwrap()

@@ -8,8 +8,8 @@ use bb8_candle::nets::{SegNetConfig, WindowNet, WindowNetConfig};
 use bb8_candle::pipeline::denormalise;
 use bb8_candle::preprocess::rgb8_to_planes;
 use bb8_candle::weights::{
-    build_net, write_weights, AnyNet, InputSpec, MirrorPlaneSpec, NetConfig, ObjectInfo, StoreDtype,
-    SymmetryHandling, Thresholds, WeightsMeta, WindowRuleSpec, FORMAT_VERSION,
+    build_net, write_weights, AnyNet, InputSpec, MirrorPlaneSpec, NetConfig, ObjectInfo,
+    StoreDtype, SymmetryHandling, Thresholds, WeightsMeta, WindowRuleSpec, FORMAT_VERSION,
 };
 use bb8_core::mirror::MirrorPlane;
 use bb8_core::Symmetry;
@@ -111,14 +111,28 @@ pub fn meta_for(
     for o in gen.objects() {
         let h = handling(&o.symmetry);
         if h != SymmetryHandling::None {
-            let ranges = if h == SymmetryHandling::FourRanges { 4 } else { 2 };
-            let c = WindowNetConfig { input_px: size, ..WindowNetConfig::classifier_tiny(ranges) };
+            let ranges = if h == SymmetryHandling::FourRanges {
+                4
+            } else {
+                2
+            };
+            let c = WindowNetConfig {
+                input_px: size,
+                ..WindowNetConfig::classifier_tiny(ranges)
+            };
             nets.insert(format!("classifier.{}", o.obj_id), NetConfig::Window(c));
         }
         if refiners {
             for color in [false, true] {
-                let c = WindowNetConfig { input_px: size, ..WindowNetConfig::refiner_tiny(color) };
-                let kind = if color { "refiner_color" } else { "refiner_mask" };
+                let c = WindowNetConfig {
+                    input_px: size,
+                    ..WindowNetConfig::refiner_tiny(color)
+                };
+                let kind = if color {
+                    "refiner_color"
+                } else {
+                    "refiner_mask"
+                };
                 nets.insert(format!("{kind}.{}", o.obj_id), NetConfig::Window(c));
             }
         }
@@ -145,14 +159,22 @@ pub fn meta_for(
         nets,
         objects,
         input: InputSpec::default(),
-        window_rule: WindowRuleSpec { margin: rule.margin, size_px: rule.size_px },
+        window_rule: WindowRuleSpec {
+            margin: rule.margin,
+            size_px: rule.size_px,
+        },
         thresholds: Thresholds::default(),
         provenance: json!({}),
     }
 }
 
 /// Trains every net of `meta` on `gen` and writes the weights to `out`.
-pub fn train_all(gen: &SceneGenerator, meta: &mut WeightsMeta, plan: &TrainPlan, out: &Path) -> Result<TrainOutcome> {
+pub fn train_all(
+    gen: &SceneGenerator,
+    meta: &mut WeightsMeta,
+    plan: &TrainPlan,
+    out: &Path,
+) -> Result<TrainOutcome> {
     let spec = meta.input;
     let mut vms: BTreeMap<String, VarMap> = BTreeMap::new();
     let mut reports = BTreeMap::new();
@@ -180,34 +202,76 @@ pub fn train_all(gen: &SceneGenerator, meta: &mut WeightsMeta, plan: &TrainPlan,
                 warmup_steps: (steps / 20).max(1),
                 total_steps: steps,
             },
-            adamw: AdamWParams { weight_decay: 1e-4, ..AdamWParams::default() },
+            adamw: AdamWParams {
+                weight_decay: 1e-4,
+                ..AdamWParams::default()
+            },
             checkpoint_every: 200,
         };
-        let ckpt = plan.checkpoint_dir.as_ref().map(|d| Checkpoint::new(d.join(format!("{key}.ckpt"))));
+        let ckpt = plan
+            .checkpoint_dir
+            .as_ref()
+            .map(|d| Checkpoint::new(d.join(format!("{key}.ckpt"))));
         let run_id = json!({"key": key, "cfg": serde_json::to_value(&cfg).ok(), "steps": steps,
-                            "batch": plan.batch, "lr": plan.lr, "seed": plan.seed}).to_string();
+                            "batch": plan.batch, "lr": plan.lr, "seed": plan.seed})
+        .to_string();
         let obj_index = |id: &str| -> Result<usize> {
-            let id: u32 = id.parse().map_err(|_| candle_core::Error::msg(format!("bad net key {key}")))?;
-            gen.objects().iter().position(|o| o.obj_id == id).ok_or_else(|| candle_core::Error::msg(format!("no object {id}")))
+            let id: u32 = id
+                .parse()
+                .map_err(|_| candle_core::Error::msg(format!("bad net key {key}")))?;
+            gen.objects()
+                .iter()
+                .position(|o| o.obj_id == id)
+                .ok_or_else(|| candle_core::Error::msg(format!("no object {id}")))
         };
         let (seed, batch) = (plan.seed, plan.batch);
         let report = match (&net, key.as_str()) {
-            (AnyNet::Seg(n), "coarse") => train_loop(&vm, |s| batches::segmentation(gen, seed, s, batch, 16, None, &spec),
-                |b| seg_loss(&n.forward(&b.input)?, &b.target), &loop_cfg, ckpt.as_ref(), &run_id)?,
-            (AnyNet::Seg(n), "fine") => train_loop(&vm, |s| batches::segmentation(gen, seed, s, batch, 8, Some(FINE_CROP_PX), &spec),
-                |b| seg_loss(&n.forward(&b.input)?, &b.target), &loop_cfg, ckpt.as_ref(), &run_id)?,
-            (AnyNet::Window(n), "corners") => train_loop(&vm, |s| batches::corners(gen, seed, s, batch, &spec),
-                |b| weighted_corner_loss(&n.forward(&b.input)?, b), &loop_cfg, ckpt.as_ref(), &run_id)?,
+            (AnyNet::Seg(n), "coarse") => train_loop(
+                &vm,
+                |s| batches::segmentation(gen, seed, s, batch, 16, None, &spec),
+                |b| seg_loss(&n.forward(&b.input)?, &b.target),
+                &loop_cfg,
+                ckpt.as_ref(),
+                &run_id,
+            )?,
+            (AnyNet::Seg(n), "fine") => train_loop(
+                &vm,
+                |s| batches::segmentation(gen, seed, s, batch, 8, Some(FINE_CROP_PX), &spec),
+                |b| seg_loss(&n.forward(&b.input)?, &b.target),
+                &loop_cfg,
+                ckpt.as_ref(),
+                &run_id,
+            )?,
+            (AnyNet::Window(n), "corners") => train_loop(
+                &vm,
+                |s| batches::corners(gen, seed, s, batch, &spec),
+                |b| weighted_corner_loss(&n.forward(&b.input)?, b),
+                &loop_cfg,
+                ckpt.as_ref(),
+                &run_id,
+            )?,
             (AnyNet::Window(n), k) if k.starts_with("classifier.") => {
                 let oi = obj_index(&k["classifier.".len()..])?;
-                train_loop(&vm, |s| batches::classifier(gen, seed, s, batch, oi, &spec),
-                    |b| range_cross_entropy(&n.forward(&b.input)?, &b.target), &loop_cfg, ckpt.as_ref(), &run_id)?
+                train_loop(
+                    &vm,
+                    |s| batches::classifier(gen, seed, s, batch, oi, &spec),
+                    |b| range_cross_entropy(&n.forward(&b.input)?, &b.target),
+                    &loop_cfg,
+                    ckpt.as_ref(),
+                    &run_id,
+                )?
             }
             (AnyNet::Window(n), k) => {
                 let color = k.starts_with("refiner_color.");
                 let oi = obj_index(k.rsplit('.').next().unwrap_or(""))?;
-                train_loop(&vm, |s| batches::refiner(gen, seed, s, batch, oi, color, &perturb, &spec),
-                    |b| corner_loss(&n.forward(&b.input)?, &b.target), &loop_cfg, ckpt.as_ref(), &run_id)?
+                train_loop(
+                    &vm,
+                    |s| batches::refiner(gen, seed, s, batch, oi, color, &perturb, &spec),
+                    |b| corner_loss(&n.forward(&b.input)?, &b.target),
+                    &loop_cfg,
+                    ckpt.as_ref(),
+                    &run_id,
+                )?
             }
             _ => candle_core::bail!("net `{key}` has the wrong type"),
         };
@@ -229,12 +293,15 @@ pub fn train_all(gen: &SceneGenerator, meta: &mut WeightsMeta, plan: &TrainPlan,
         "final_loss": reports.iter().map(|(k, r)| (k.clone(), json!(r.final_loss))).collect::<serde_json::Map<_, _>>(),
         "validation": {"synthetic_mean_corner_error_below_5px_gt_centre": val_proj5.iter().map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>()},
     });
-    write_weights(out, meta, &vms, StoreDtype::F16).map_err(|e| candle_core::Error::msg(e.to_string()))?;
+    write_weights(out, meta, &vms, StoreDtype::F16)
+        .map_err(|e| candle_core::Error::msg(e.to_string()))?;
     Ok(TrainOutcome { reports, val_proj5 })
 }
 
 fn hash(s: &str) -> u64 {
-    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3))
+    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
+    })
 }
 
 /// Eq. 4 on the sample's object slice only (multi-object heads).
@@ -251,14 +318,27 @@ fn weighted_corner_loss(pred: &Tensor, b: &Batch) -> Result<Tensor> {
 
 /// Share of held-out synthetic windows whose mean corner error, mapped back
 /// to image pixels, is below [`VAL_THRESHOLD_PX`].
-fn validate_corners(gen: &SceneGenerator, net: &WindowNet, oi: usize, plan: &TrainPlan, spec: &InputSpec) -> Result<f64> {
+fn validate_corners(
+    gen: &SceneGenerator,
+    net: &WindowNet,
+    oi: usize,
+    plan: &TrainPlan,
+    spec: &InputSpec,
+) -> Result<f64> {
     let seed = plan.seed.wrapping_add(0x5eed_0001);
     let mut ok = 0usize;
     let mut total = 0usize;
     for i in 0..plan.val_samples as u64 {
-        let Ok(s) = gen.window(seed, i, oi) else { continue };
+        let Ok(s) = gen.window(seed, i, oi) else {
+            continue;
+        };
         let px = s.window.size_px;
-        let x = Tensor::from_vec(rgb8_to_planes(&s.rgb, px, px, spec).map_err(|e| candle_core::Error::msg(e.to_string()))?, (1, 3, px, px), &Device::Cpu)?;
+        let x = Tensor::from_vec(
+            rgb8_to_planes(&s.rgb, px, px, spec)
+                .map_err(|e| candle_core::Error::msg(e.to_string()))?,
+            (1, 3, px, px),
+            &Device::Cpu,
+        )?;
         let v = net.forward(&x)?.squeeze(0)?.to_vec1::<f32>()?;
         let mut err = 0.0;
         for (c, t) in s.corners_win.iter().enumerate() {
@@ -269,5 +349,9 @@ fn validate_corners(gen: &SceneGenerator, net: &WindowNet, oi: usize, plan: &Tra
         total += 1;
         ok += usize::from(err / 8.0 < VAL_THRESHOLD_PX);
     }
-    Ok(if total == 0 { 0.0 } else { ok as f64 / total as f64 })
+    Ok(if total == 0 {
+        0.0
+    } else {
+        ok as f64 / total as f64
+    })
 }

@@ -115,7 +115,11 @@ where
                 candle_core::bail!("{}: loss became {value} at step {step}", cfg.name)
             }
             opt.step(&l.backward()?)?;
-            ema = if ema.is_nan() { value } else { (1.0 - LOSS_EMA) * ema + LOSS_EMA * value };
+            ema = if ema.is_nan() {
+                value
+            } else {
+                (1.0 - LOSS_EMA) * ema + LOSS_EMA * value
+            };
             bar.set_position(step + 1);
             bar.set_message(format!("loss {ema:.5} lr {:.2e}", opt.params.lr));
             if let Some(c) = checkpoint {
@@ -145,9 +149,9 @@ fn progress_bar(name: &str, total: u64, start: u64) -> ProgressBar {
     } else {
         ProgressBar::hidden()
     };
-    if let Ok(style) =
-        ProgressStyle::with_template("{prefix:>10} [{bar:30}] {pos}/{len} {per_sec} eta {eta} {msg}")
-    {
+    if let Ok(style) = ProgressStyle::with_template(
+        "{prefix:>10} [{bar:30}] {pos}/{len} {per_sec} eta {eta} {msg}",
+    ) {
         bar.set_style(style.progress_chars("=> "));
     }
     bar.set_prefix(name.to_string());
@@ -163,7 +167,9 @@ mod tests {
 
     /// A linear regression y = 2x − 1 learnt from batches that depend only on the step.
     fn regression_batch(step: u64) -> Result<Batch> {
-        let xs: Vec<f32> = (0..16).map(|i| ((step * 16 + i) % 37) as f32 / 37.0 - 0.5).collect();
+        let xs: Vec<f32> = (0..16)
+            .map(|i| ((step * 16 + i) % 37) as f32 / 37.0 - 0.5)
+            .collect();
         let ys: Vec<f32> = xs.iter().map(|x| 2.0 * x - 1.0).collect();
         Ok(Batch {
             input: Tensor::from_vec(xs, (16, 1), &Device::Cpu)?,
@@ -192,7 +198,8 @@ mod tests {
 
     fn run(steps: u64, ckpt: Option<&Checkpoint>) -> (VarMap, LoopReport) {
         let vm = VarMap::new();
-        let lin = candle_nn::linear(1, 1, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu)).unwrap();
+        let lin = candle_nn::linear(1, 1, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))
+            .unwrap();
         crate::init::kaiming_init(&vm, 5).unwrap();
         let report = train_loop(
             &vm,
@@ -218,33 +225,80 @@ mod tests {
         let ckpt = Checkpoint::new(dir.join("lin.ckpt"));
         // Interrupted: 40 steps, then the same config continued to 100.
         let vm_a = VarMap::new();
-        let lin_a = candle_nn::linear(1, 1, VarBuilder::from_varmap(&vm_a, DType::F32, &Device::Cpu)).unwrap();
+        let lin_a = candle_nn::linear(
+            1,
+            1,
+            VarBuilder::from_varmap(&vm_a, DType::F32, &Device::Cpu),
+        )
+        .unwrap();
         crate::init::kaiming_init(&vm_a, 5).unwrap();
         let loss_a = |b: &Batch| candle_nn::loss::mse(&lin_a.forward(&b.input)?, &b.target);
         let mut c = cfg(100);
         c.steps = 40;
         c.schedule.total_steps = 100;
-        train_loop(&vm_a, regression_batch, loss_a, &c, Some(&ckpt), "{\"test\":2}").unwrap();
+        train_loop(
+            &vm_a,
+            regression_batch,
+            loss_a,
+            &c,
+            Some(&ckpt),
+            "{\"test\":2}",
+        )
+        .unwrap();
         let vm_b = VarMap::new();
-        let lin_b = candle_nn::linear(1, 1, VarBuilder::from_varmap(&vm_b, DType::F32, &Device::Cpu)).unwrap();
+        let lin_b = candle_nn::linear(
+            1,
+            1,
+            VarBuilder::from_varmap(&vm_b, DType::F32, &Device::Cpu),
+        )
+        .unwrap();
         crate::init::kaiming_init(&vm_b, 5).unwrap();
         let loss_b = |b: &Batch| candle_nn::loss::mse(&lin_b.forward(&b.input)?, &b.target);
-        let r = train_loop(&vm_b, regression_batch, loss_b, &cfg(100), Some(&ckpt), "{\"test\":2}").unwrap();
+        let r = train_loop(
+            &vm_b,
+            regression_batch,
+            loss_b,
+            &cfg(100),
+            Some(&ckpt),
+            "{\"test\":2}",
+        )
+        .unwrap();
         assert_eq!(r.resumed_from, 40);
         let (vm_full, _) = run(100, None);
         let get = |vm: &VarMap| -> Vec<f32> {
             let d = vm.data().lock().unwrap();
             let mut keys: Vec<_> = d.keys().cloned().collect();
             keys.sort();
-            keys.iter().flat_map(|k| d[k].as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap()).collect()
+            keys.iter()
+                .flat_map(|k| {
+                    d[k].as_tensor()
+                        .flatten_all()
+                        .unwrap()
+                        .to_vec1::<f32>()
+                        .unwrap()
+                })
+                .collect()
         };
         assert_eq!(get(&vm_b), get(&vm_full));
         // Another config refuses the checkpoint.
         let vm_c = VarMap::new();
-        let lin_c = candle_nn::linear(1, 1, VarBuilder::from_varmap(&vm_c, DType::F32, &Device::Cpu)).unwrap();
+        let lin_c = candle_nn::linear(
+            1,
+            1,
+            VarBuilder::from_varmap(&vm_c, DType::F32, &Device::Cpu),
+        )
+        .unwrap();
         crate::init::kaiming_init(&vm_c, 5).unwrap();
         let loss_c = |b: &Batch| candle_nn::loss::mse(&lin_c.forward(&b.input)?, &b.target);
-        assert!(train_loop(&vm_c, regression_batch, loss_c, &cfg(100), Some(&ckpt), "{\"other\":1}").is_err());
+        assert!(train_loop(
+            &vm_c,
+            regression_batch,
+            loss_c,
+            &cfg(100),
+            Some(&ckpt),
+            "{\"other\":1}"
+        )
+        .is_err());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -2,6 +2,8 @@
 //! a few steps each on tiny batches, the weights file written, loaded by the
 //! pipeline and run on an image. CI runs this; real training is `bb8 train`.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -19,7 +21,10 @@ fn every_net_trains_and_the_file_loads() {
     let backgrounds = BackgroundBank::load_dir(&assets.join("backgrounds")).unwrap();
     let gen = SceneGenerator::new(objects, vec![], backgrounds, SceneConfig::lmo()).unwrap();
     let infos = read_models_info(models.join("models_info.json")).unwrap();
-    let discrete: BTreeMap<u32, Vec<[f64; 16]>> = infos.iter().map(|(k, v)| (*k, v.symmetries_discrete.clone())).collect();
+    let discrete: BTreeMap<u32, Vec<[f64; 16]>> = infos
+        .iter()
+        .map(|(k, v)| (*k, v.symmetries_discrete.clone()))
+        .collect();
     let mut meta = meta_for(
         &gen,
         &discrete,
@@ -30,7 +35,13 @@ fn every_net_trains_and_the_file_loads() {
     let dir = std::env::temp_dir().join(format!("bb8-smoke-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let plan = TrainPlan {
-        steps: NetSteps { coarse: 2, fine: 2, corners: 3, classifier: 2, refiner: 2 },
+        steps: NetSteps {
+            coarse: 2,
+            fine: 2,
+            corners: 3,
+            classifier: 2,
+            refiner: 2,
+        },
         batch: 2,
         lr: 1e-3,
         seed: 1,
@@ -41,7 +52,17 @@ fn every_net_trains_and_the_file_loads() {
     let out = dir.join("glue.safetensors");
     let outcome = train_all(&gen, &mut meta, &plan, &out).unwrap();
     let keys: Vec<&str> = outcome.reports.keys().map(String::as_str).collect();
-    assert_eq!(keys, ["classifier.11", "coarse", "corners", "fine", "refiner_color.11", "refiner_mask.11"]);
+    assert_eq!(
+        keys,
+        [
+            "classifier.11",
+            "coarse",
+            "corners",
+            "fine",
+            "refiner_color.11",
+            "refiner_mask.11"
+        ]
+    );
     assert!(outcome.reports.values().all(|r| r.final_loss.is_finite()));
     // The file loads and the pipeline runs on a synthetic frame.
     let net = Bb8::from_file(&out).unwrap();

@@ -76,9 +76,16 @@ impl SegNetConfig {
         if self.n_objects == 0 {
             return Err("a segmentation net needs at least one object".into());
         }
-        let s: usize = self.layers.iter().map(|l| l.stride * if l.pool { 2 } else { 1 }).product();
+        let s: usize = self
+            .layers
+            .iter()
+            .map(|l| l.stride * if l.pool { 2 } else { 1 })
+            .product();
         if s != self.stride_px {
-            return Err(format!("layers give output stride {s}, config says {}", self.stride_px));
+            return Err(format!(
+                "layers give output stride {s}, config says {}",
+                self.stride_px
+            ));
         }
         Ok(())
     }
@@ -112,7 +119,11 @@ impl SegNet {
         let trunk = Trunk::load(vb.pp("trunk"), 3, &cfg.layers)?;
         let c = cfg.layers.last().map_or(3, |l| l.c_out);
         let head = Conv2dLayer::load(vb.pp("head"), c, cfg.n_objects, 1, ConvParams::new())?;
-        Ok(Self { trunk, head, cfg: cfg.clone() })
+        Ok(Self {
+            trunk,
+            head,
+            cfg: cfg.clone(),
+        })
     }
 
     /// The architecture.

@@ -26,17 +26,35 @@ pub struct ConvSpec {
 impl ConvSpec {
     /// A 3×3 conv with the given stride.
     pub const fn c3(c_out: usize, stride: usize) -> Self {
-        Self { c_out, k: 3, stride, dilation: 1, pool: false }
+        Self {
+            c_out,
+            k: 3,
+            stride,
+            dilation: 1,
+            pool: false,
+        }
     }
 
     /// A 3×3 conv with dilation.
     pub const fn c3_dilated(c_out: usize, dilation: usize) -> Self {
-        Self { c_out, k: 3, stride: 1, dilation, pool: false }
+        Self {
+            c_out,
+            k: 3,
+            stride: 1,
+            dilation,
+            pool: false,
+        }
     }
 
     /// A 3×3 conv followed by a 2×2 max pool.
     pub const fn c3_pool(c_out: usize) -> Self {
-        Self { c_out, k: 3, stride: 1, dilation: 1, pool: true }
+        Self {
+            c_out,
+            k: 3,
+            stride: 1,
+            dilation: 1,
+            pool: true,
+        }
     }
 
     /// The layer's zero padding [px].
@@ -46,7 +64,8 @@ impl ConvSpec {
 
     /// Output size along one axis for an input of `s` px.
     pub const fn out_size(&self, s: usize) -> usize {
-        let after_conv = (s + 2 * self.padding() - self.dilation * (self.k - 1) - 1) / self.stride + 1;
+        let after_conv =
+            (s + 2 * self.padding() - self.dilation * (self.k - 1) - 1) / self.stride + 1;
         if self.pool {
             after_conv / 2
         } else {
@@ -67,7 +86,9 @@ pub fn validate_specs(layers: &[ConvSpec]) -> std::result::Result<(), String> {
     }
     for (i, l) in layers.iter().enumerate() {
         if l.c_out == 0 || l.k == 0 || l.k % 2 == 0 || l.stride == 0 || l.dilation == 0 {
-            return Err(format!("layer {i}: channels, stride and dilation must be > 0 and the kernel odd"));
+            return Err(format!(
+                "layer {i}: channels, stride and dilation must be > 0 and the kernel odd"
+            ));
         }
     }
     Ok(())
@@ -75,9 +96,9 @@ pub fn validate_specs(layers: &[ConvSpec]) -> std::result::Result<(), String> {
 
 /// Output size (h, w) and channels of a trunk for an input of `h × w`.
 pub fn trunk_out(layers: &[ConvSpec], c_in: usize, h: usize, w: usize) -> (usize, usize, usize) {
-    layers
-        .iter()
-        .fold((c_in, h, w), |(_, h, w), l| (l.c_out, l.out_size(h), l.out_size(w)))
+    layers.iter().fold((c_in, h, w), |(_, h, w), l| {
+        (l.c_out, l.out_size(h), l.out_size(w))
+    })
 }
 
 /// FLOPs (2 × multiply-adds) of a trunk for an input of `h × w`.
@@ -110,7 +131,10 @@ impl Trunk {
                 .with_padding_px(s.padding())
                 .with_stride_px(s.stride)
                 .with_dilation_px(s.dilation);
-            layers.push((Conv2dLayer::load(vb.pp(i.to_string()), c, s.c_out, s.k, params)?, s.pool));
+            layers.push((
+                Conv2dLayer::load(vb.pp(i.to_string()), c, s.c_out, s.k, params)?,
+                s.pool,
+            ));
             c = s.c_out;
         }
         Ok(Self { layers })

@@ -110,7 +110,11 @@ impl WindowNetConfig {
     /// The refiner h with a mask (4 channels) or colour (6 channels) rendering.
     pub fn refiner_tiny(color: bool) -> Self {
         Self {
-            kind: if color { WindowNetKind::RefinerColor } else { WindowNetKind::RefinerMask },
+            kind: if color {
+                WindowNetKind::RefinerColor
+            } else {
+                WindowNetKind::RefinerMask
+            },
             input_px: 64,
             layers: Self::tiny_layers(),
             hidden: vec![256],
@@ -124,16 +128,29 @@ impl WindowNetConfig {
         if self.input_px == 0 || self.out_dim == 0 || self.hidden.contains(&0) {
             return Err("input size, output size and hidden sizes must be > 0".into());
         }
-        let (_, h, w) = trunk_out(&self.layers, self.kind.in_channels(), self.input_px, self.input_px);
+        let (_, h, w) = trunk_out(
+            &self.layers,
+            self.kind.in_channels(),
+            self.input_px,
+            self.input_px,
+        );
         if h == 0 || w == 0 {
-            return Err(format!("a {0}x{0} window is too small for the trunk", self.input_px));
+            return Err(format!(
+                "a {0}x{0} window is too small for the trunk",
+                self.input_px
+            ));
         }
         Ok(())
     }
 
     /// Length of the flattened trunk output.
     pub fn flat_len(&self) -> usize {
-        let (c, h, w) = trunk_out(&self.layers, self.kind.in_channels(), self.input_px, self.input_px);
+        let (c, h, w) = trunk_out(
+            &self.layers,
+            self.kind.in_channels(),
+            self.input_px,
+            self.input_px,
+        );
         c * h * w
     }
 
@@ -165,11 +182,20 @@ impl WindowNet {
         let trunk = Trunk::load(vb.pp("trunk"), cfg.kind.in_channels(), &cfg.layers)?;
         let mut fc = Vec::with_capacity(cfg.hidden.len() + 1);
         let mut prev = cfg.flat_len();
-        for (j, &h) in cfg.hidden.iter().chain(std::iter::once(&cfg.out_dim)).enumerate() {
+        for (j, &h) in cfg
+            .hidden
+            .iter()
+            .chain(std::iter::once(&cfg.out_dim))
+            .enumerate()
+        {
             fc.push(candle_nn::linear(prev, h, vb.pp(format!("fc.{j}")))?);
             prev = h;
         }
-        Ok(Self { trunk, fc, cfg: cfg.clone() })
+        Ok(Self {
+            trunk,
+            fc,
+            cfg: cfg.clone(),
+        })
     }
 
     /// The architecture.
