@@ -42,7 +42,7 @@ struct ObjectState {
     symmetry: Symmetry,
 }
 
-/// Wall time of each stage [s].
+/// Wall time of each stage \[s\].
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct StageTimings {
     /// Resize to the segmentation input and normalise (shared by all objects).
@@ -60,7 +60,7 @@ pub struct StageTimings {
 }
 
 impl StageTimings {
-    /// Sum of the stages [s].
+    /// Sum of the stages \[s\].
     pub fn total_s(&self) -> f64 {
         self.resize_s
             + self.coarse_s
@@ -78,16 +78,16 @@ pub struct Estimate {
     pub obj_id: u32,
     /// Object-to-camera pose (translation in mm).
     pub pose: ObjToCam,
-    /// The 8 box corners [px] the pose was solved from (after un-mirroring).
+    /// The 8 box corners \[px\] the pose was solved from (after un-mirroring).
     pub corners_px: Corners2,
-    /// Reprojection RMSE of the corners under the pose [px].
+    /// Reprojection RMSE of the corners under the pose \[px\].
     pub reprojection_rmse_px: f64,
     /// Detection confidence: the mean fine-mask probability over the
     /// object's component (0–1).
     pub score: f32,
-    /// The 2D centre [px] that the window was centred on.
+    /// The 2D centre \[px\] that the window was centred on.
     pub center_px: Point2<f64>,
-    /// The segmented 2D box [px].
+    /// The segmented 2D box \[px\].
     pub box_px: Box2,
     /// The pose range the classifier chose (symmetric objects).
     pub range: Option<PoseRange>,
@@ -100,7 +100,7 @@ pub struct Estimate {
 pub struct EstimateOptions {
     /// Only these objects (BOP ids); `None`: every object of the set.
     pub objects: Option<Vec<u32>>,
-    /// Skip segmentation and use these 2D boxes [px] (e.g. the ground truth,
+    /// Skip segmentation and use these 2D boxes \[px\] (e.g. the ground truth,
     /// to score the pose net alone as the paper's Table 1 does).
     pub known_boxes: Option<BTreeMap<u32, Box2>>,
 }
@@ -458,7 +458,7 @@ pub fn normalise(u_px: f64, size_px: usize) -> f32 {
 }
 
 /// A found object: its 2D centre, box, detection score, and the time its
-/// fine segmentation took [s].
+/// fine segmentation took \[s\].
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Located {
     center_px: Point2<f64>,

@@ -10,9 +10,9 @@ use crate::{Error, Result};
 pub struct ImageRgb8<'a> {
     /// `width × height × 3` bytes.
     pub data: &'a [u8],
-    /// Width [px].
+    /// Width \[px\].
     pub width: usize,
-    /// Height [px].
+    /// Height \[px\].
     pub height: usize,
 }
 

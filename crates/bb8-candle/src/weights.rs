@@ -18,7 +18,7 @@ use crate::{Error, Result};
 pub const FORMAT_VERSION: &str = "1.0";
 /// The major version this crate reads; other majors are rejected.
 pub const FORMAT_MAJOR: u32 = 1;
-/// Largest weights file accepted [bytes]; shipped sets are a few MB.
+/// Largest weights file accepted \[bytes\]; shipped sets are a few MB.
 pub const MAX_FILE_BYTES: usize = 256 << 20;
 /// The corner order written into every file (bb8-core's `bbox` module).
 pub const CORNER_ORDER: &str = "x-slowest z-fastest min-first";
@@ -85,7 +85,7 @@ impl From<MirrorPlaneSpec> for bb8_core::mirror::MirrorPlane {
 pub struct ContinuousSymmetry {
     /// Axis direction (object frame).
     pub axis: [f64; 3],
-    /// A point on the axis [mm].
+    /// A point on the axis \[mm\].
     pub offset_mm: [f64; 3],
 }
 
@@ -96,13 +96,13 @@ pub struct ObjectInfo {
     pub obj_id: u32,
     /// Human-readable name.
     pub name: String,
-    /// 3D box minimum [mm] (BOP min_x, min_y, min_z).
+    /// 3D box minimum \[mm\] (BOP min_x, min_y, min_z).
     pub bbox_min_mm: [f64; 3],
-    /// 3D box size [mm] (BOP size_x, size_y, size_z).
+    /// 3D box size \[mm\] (BOP size_x, size_y, size_z).
     pub bbox_size_mm: [f64; 3],
-    /// The 8 box corners [mm] in [`CORNER_ORDER`]; must match the box.
+    /// The 8 box corners \[mm\] in [`CORNER_ORDER`]; must match the box.
     pub corners_mm: [[f64; 3]; 8],
-    /// Model diameter [mm].
+    /// Model diameter \[mm\].
     pub diameter_mm: f64,
     /// BOP `symmetries_discrete`: row-major 4×4 transforms, translation in mm.
     #[serde(default)]
@@ -178,7 +178,7 @@ pub struct InputSpec {
     pub mean_rgb: [f32; 3],
     /// Per-channel standard deviation.
     pub std_rgb: [f32; 3],
-    /// Image size the segmentation nets see [px] (paper: 512 × 384).
+    /// Image size the segmentation nets see \[px\] (paper: 512 × 384).
     pub seg_input_wh: [usize; 2],
 }
 
@@ -198,7 +198,7 @@ impl Default for InputSpec {
 pub struct WindowRuleSpec {
     /// Window side / box side.
     pub margin: f64,
-    /// Net input side [px].
+    /// Net input side \[px\].
     pub size_px: usize,
 }
 
@@ -499,7 +499,7 @@ fn unreachable_role() -> (WindowNetKind, usize) {
     (WindowNetKind::Corners, 0)
 }
 
-/// Tolerance between stored corners and corners recomputed from the box [mm].
+/// Tolerance between stored corners and corners recomputed from the box \[mm\].
 const CORNER_TOL_MM: f64 = 1e-6;
 
 fn check_object(o: &ObjectInfo) -> Result<()> {

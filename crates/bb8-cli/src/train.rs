@@ -35,7 +35,7 @@ pub struct TrainArgs {
     /// Output weights file (.safetensors)
     #[arg(long)]
     out: PathBuf,
-    /// Checkpoint folder; a run with the same options resumes from it [default: <out>.ckpt]
+    /// Checkpoint folder; a run with the same options resumes from it [default: OUT with the extension .ckpt]
     #[arg(long)]
     checkpoints: Option<PathBuf>,
     /// Steps of each segmentation net
@@ -62,7 +62,7 @@ pub struct TrainArgs {
     /// Held-out synthetic windows for validation
     #[arg(long, default_value_t = 200)]
     val_samples: usize,
-    /// Side of the pose-net window [px]
+    /// Side of the pose-net window, in pixels
     #[arg(long, default_value_t = 64)]
     window_px: usize,
 }

@@ -56,7 +56,7 @@ pub struct LoopReport {
     pub resumed_from: u64,
     /// Smoothed training loss at the end.
     pub final_loss: f64,
-    /// Wall time of this call [s].
+    /// Wall time of this call \[s\].
     pub seconds: f64,
 }
 

@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use super::trunk::{trunk_flops, trunk_out, validate_specs, ConvSpec, Trunk};
 use crate::ops::{Conv2dLayer, ConvParams};
 
-/// Width and height of the image the segmentation nets see [px] (paper §3.1).
+/// Width and height of the image the segmentation nets see \[px\] (paper §3.1).
 pub const SEG_INPUT_WH: (usize, usize) = (512, 384);
 
 /// Output stride of the coarse net: 128 px regions / 8 cells.
@@ -34,7 +34,7 @@ pub struct SegNetConfig {
     pub n_objects: usize,
     /// The trunk's layers.
     pub layers: Vec<ConvSpec>,
-    /// Output stride [px]: input px per output cell.
+    /// Output stride \[px\]: input px per output cell.
     pub stride_px: usize,
 }
 

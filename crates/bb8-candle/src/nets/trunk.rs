@@ -13,11 +13,11 @@ use crate::ops::{max_pool2x2, Conv2dLayer, ConvParams};
 pub struct ConvSpec {
     /// Output channels.
     pub c_out: usize,
-    /// Kernel side [px] (odd).
+    /// Kernel side \[px\] (odd).
     pub k: usize,
-    /// Stride [px].
+    /// Stride \[px\].
     pub stride: usize,
-    /// Dilation [px].
+    /// Dilation \[px\].
     pub dilation: usize,
     /// Whether a 2×2 max pool follows the ReLU.
     pub pool: bool,
@@ -57,7 +57,7 @@ impl ConvSpec {
         }
     }
 
-    /// The layer's zero padding [px].
+    /// The layer's zero padding \[px\].
     pub const fn padding(&self) -> usize {
         self.dilation * (self.k - 1) / 2
     }

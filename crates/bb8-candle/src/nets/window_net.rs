@@ -44,7 +44,7 @@ impl WindowNetKind {
 pub struct WindowNetConfig {
     /// What it predicts.
     pub kind: WindowNetKind,
-    /// Side of the square input window [px].
+    /// Side of the square input window \[px\].
     pub input_px: usize,
     /// The trunk's layers.
     pub layers: Vec<ConvSpec>,

@@ -5,7 +5,7 @@ use bb8_core::nalgebra::Vector3;
 
 use super::rng::Pcg32;
 
-/// sRGB colour of a black body at a few temperatures [K], normalised so the
+/// sRGB colour of a black body at a few temperatures \[K\], normalised so the
 /// largest channel is 1 (values from Mitchell Charity's black-body colour
 /// table, CIE 1964 10° observer, rounded).
 const BLACKBODY_RGB: [(f64, [f64; 3]); 7] = [
