@@ -10,6 +10,7 @@
 #![warn(missing_docs)]
 
 mod error;
+mod eval;
 mod score;
 mod synth;
 mod table;
@@ -50,6 +51,8 @@ struct Cli {
 /// The subcommands, one module each.
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Run a weights set on every target image of a BOP split, write a BOP19 results CSV and score it
+    Eval(eval::EvalArgs),
     /// Score a BOP19 results CSV against a BOP dataset split (AR_MSSD, AR_MSPD, ADD(-S), 2D projection, 5cm5°)
     Score(score::ScoreArgs),
     /// Render a synthetic training set from object meshes, in BOP layout, with a contact sheet
@@ -61,6 +64,7 @@ enum Command {
 /// Runs one subcommand, writing its report to `out`.
 fn dispatch(command: &Command, out: &mut dyn Write) -> Result<(), CliError> {
     match command {
+        Command::Eval(args) => eval::run(args, out),
         Command::Score(args) => score::run(args, out),
         Command::Synth(args) => synth::run(args, out),
         Command::Train(args) => train::run(args, out),
