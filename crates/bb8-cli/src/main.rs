@@ -183,7 +183,7 @@ mod tests {
         assert_eq!(e, Some(ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand));
         assert_eq!(
             missing_command_message(),
-            "no command given (commands: score); try 'bb8 --help'"
+            "no command given (commands: eval, score, synth, train); try 'bb8 --help'"
         );
     }
 
