@@ -5,15 +5,18 @@
 //! Backward: `dW[g] = Σ dY[g] · col[g]ᵀ` and `dX = col2im(W[g]ᵀ · dY[g])`, both GEMMs, instead of
 //! candle's direct-loop `conv_transpose2d` for the input gradient.
 //!
-//! Threads: im2col and col2im run on the calling thread; the GEMMs use candle's matmul, which
-//! threads by `RAYON_NUM_THREADS` (one thread when it is 1). f32 and f64 run here; other dtypes
+//! Threads: with `RAYON_NUM_THREADS` > 1 (candle's own switch) the chunks run on rayon's pool,
+//! each with its own im2col buffer; with 1 everything runs on the calling thread. f32 and f64 run here; other dtypes
 //! and non-CPU devices fall back to candle's own `conv2d`, so the API is the same everywhere.
 //!
 //! Known limitations: no second-order gradients (the backward ops have no backward); the
 //! weight gradient recomputes im2col of the input rather than storing it.
 
+use std::borrow::Cow;
+
 use candle_core::backend::BackendStorage;
 use candle_core::{bail, CpuStorage, CustomOp2, DType, Layout, Result, Shape, Tensor};
+use rayon::prelude::*;
 
 use super::geom::{Chunk, ConvGeom};
 use super::im2col::{col2im, im2col};
@@ -172,53 +175,66 @@ fn forward<T: Scratch>(
         return Ok(T::to_cpu_storage_owned(y));
     }
 
-    let k_all = g.c_in * g.kh * g.kw;
-    let chunks = g.chunks(k_all);
-    let single = chunks.len() == 1 && g.groups == 1;
-    let mut y = if single {
-        Vec::new()
-    } else {
-        vec![T::from_f64(0.0); g.n * g.c_out * p]
-    };
-    let col_len = chunks
-        .iter()
-        .map(|c| c.nb * k_all * c.pixels(g))
-        .max()
-        .unwrap_or(0);
-    let mut col = T::take_len(Slot::Col, col_len);
-    for c in &chunks {
-        let pt = c.pixels(g);
-        for i in 0..c.nb {
-            let block = &mut col[i * k_all * pt..(i + 1) * k_all * pt];
-            im2col(&x, g, c.n0 + i, 0..g.c_in, c.oh0..c.oh1, block, pt);
+    let chunks = g.chunks(g.c_in * g.kh * g.kw);
+    if chunks.len() == 1 && g.groups == 1 {
+        let mut outs = forward_chunk(g, &x, &ws, w_off, &chunks[0])?;
+        return Ok(T::to_cpu_storage_owned(outs.pop().unwrap_or_default()));
+    }
+    let mut y = vec![T::from_f64(0.0); g.n * g.c_out * p];
+    let put = |y: &mut [T], c: &Chunk, outs: &[Vec<T>]| {
+        for (grp, yg) in outs.iter().enumerate() {
+            let at = (c.n0, grp * m, c.oh0 * g.w_out);
+            scatter_rows(yg, c.nb, m, c.pixels(g), y, g.c_out, p, at);
         }
-        let col_s = T::to_cpu_storage_owned(col);
-        for grp in 0..g.groups {
+    };
+    if parallel(chunks.len()) {
+        let outs: Vec<Vec<Vec<T>>> = chunks
+            .par_iter()
+            .map(|c| forward_chunk(g, &x, &ws, w_off, c))
+            .collect::<Result<_>>()?;
+        for (c, o) in chunks.iter().zip(&outs) {
+            put(&mut y, c, o);
+        }
+    } else {
+        for c in &chunks {
+            put(&mut y, c, &forward_chunk(g, &x, &ws, w_off, c)?);
+        }
+    }
+    Ok(T::to_cpu_storage_owned(y))
+}
+
+/// True when chunks should run on rayon's pool: more than one chunk and more than one thread
+/// allowed by `RAYON_NUM_THREADS` (candle's own rule for its matmul threads).
+fn parallel(n_chunks: usize) -> bool {
+    n_chunks > 1 && candle_core::utils::get_num_threads() > 1
+}
+
+/// im2col + GEMM of one chunk: the `[nb, c_out_g, pixels]` output of each group.
+fn forward_chunk<T: Scratch>(
+    g: &ConvGeom,
+    x: &View4<'_, T>,
+    ws: &CpuStorage,
+    w_off: usize,
+    c: &Chunk,
+) -> Result<Vec<Vec<T>>> {
+    let (k_all, pt) = (g.c_in * g.kh * g.kw, c.pixels(g));
+    let mut col = T::take_len(Slot::Col, c.nb * k_all * pt);
+    for (i, block) in col.chunks_exact_mut(k_all * pt).enumerate() {
+        im2col(x, g, c.n0 + i, 0..g.c_in, c.oh0..c.oh1, block, pt);
+    }
+    let col_s = T::to_cpu_storage_owned(col);
+    let outs = (0..g.groups)
+        .map(|grp| {
             let rl = layout(
                 &[c.nb, g.k_g(), pt],
                 &[k_all * pt, pt, 1],
                 grp * g.k_g() * pt,
             );
-            let yg = matmul::<T>(&ws, &weight_layout(g, w_off, grp, c.nb, false), &col_s, &rl)?;
-            if single {
-                T::give(Slot::Col, T::cpu_storage_data(col_s)?);
-                return Ok(T::to_cpu_storage_owned(yg));
-            }
-            scatter_rows(
-                &yg,
-                c.nb,
-                m,
-                pt,
-                &mut y,
-                g.c_out,
-                p,
-                (c.n0, grp * m, c.oh0 * g.w_out),
-            );
-        }
-        col = T::cpu_storage_data(col_s)?;
-    }
-    T::give(Slot::Col, col);
-    Ok(T::to_cpu_storage_owned(y))
+            matmul::<T>(ws, &weight_layout(g, w_off, grp, c.nb, false), &col_s, &rl)
+        })
+        .collect();
+    T::give(Slot::Col, T::cpu_storage_data(col_s)?);
+    outs
 }
 
 /// Input-gradient op: `(dy, w) → dx = col2im(Wᵀ · dY)`; `dy` must be contiguous.
@@ -311,20 +327,41 @@ fn input_grad<T: Scratch>(
         return Ok(T::to_cpu_storage_owned(dx));
     }
 
-    for c in &g.chunks(k) {
-        let pt = c.pixels(g);
-        for grp in 0..g.groups {
-            let dcol = matmul::<T>(
-                &ws,
-                &weight_layout(g, w_off, grp, c.nb, true),
-                dys,
-                &dy_layout(c, grp),
-            )?;
-            let chans = grp * g.c_in_g()..(grp + 1) * g.c_in_g();
-            for (i, block) in dcol.chunks_exact(k * pt).enumerate() {
-                col2im(block, pt, g, c.n0 + i, chans.clone(), c.oh0..c.oh1, &mut dx);
+    // Chunks that write the same images' gradient run in order on one thread: row bands of an
+    // image overlap at their borders.
+    let chunks = g.chunks(k);
+    let img = g.c_in * g.p_in();
+    let mut units: Vec<(&[Chunk], &mut [T])> = Vec::new();
+    let (mut rest, mut first) = (dx.as_mut_slice(), 0);
+    while first < chunks.len() {
+        let n0 = chunks[first].n0;
+        let n1 = chunks[first].n0 + chunks[first].nb;
+        let len = chunks[first..].iter().take_while(|c| c.n0 < n1).count();
+        let (part, tail) = std::mem::take(&mut rest).split_at_mut((n1 - n0) * img);
+        units.push((&chunks[first..first + len], part));
+        rest = tail;
+        first += len;
+    }
+    let unit = |(cs, part): (&[Chunk], &mut [T])| -> Result<()> {
+        let n0 = cs.first().map_or(0, |c| c.n0);
+        for c in cs {
+            let pt = c.pixels(g);
+            for grp in 0..g.groups {
+                let wl = weight_layout(g, w_off, grp, c.nb, true);
+                let dcol = matmul::<T>(&ws, &wl, dys, &dy_layout(c, grp))?;
+                let chans = grp * g.c_in_g()..(grp + 1) * g.c_in_g();
+                for (i, block) in dcol.chunks_exact(k * pt).enumerate() {
+                    let n = c.n0 + i - n0;
+                    col2im(block, pt, g, n, chans.clone(), c.oh0..c.oh1, part);
+                }
             }
         }
+        Ok(())
+    };
+    if parallel(units.len()) {
+        units.into_par_iter().try_for_each(unit)?;
+    } else {
+        units.into_iter().try_for_each(unit)?;
     }
     Ok(T::to_cpu_storage_owned(dx))
 }
@@ -363,62 +400,88 @@ fn weight_grad<T: Scratch>(
     dyl: &Layout,
 ) -> Result<CpuStorage> {
     let x = View4::<T>::new(xs, xl)?;
-    let dy = T::cpu_storage_as_slice(dys)?;
-    let (p, m, k) = (g.p_out(), g.c_out_g(), g.k_g());
-    let k_all = g.c_in * g.kh * g.kw;
-    let dy_off = dyl.start_offset();
-    let mut dw = vec![T::from_f64(0.0); g.c_out * k];
-
-    // The reduction runs over the pixels of all images in a chunk: col is `[k_all, nb * pt]`
-    // and the chunk's dY is gathered into `[c_out, nb * pt]` to match.
-    let chunks = g.chunks(k_all);
-    let max_cols = chunks.iter().map(|c| c.nb * c.pixels(g)).max().unwrap_or(0);
-    let mut col = T::take_len(Slot::Col, k_all * max_cols);
-    let mut dyb = T::take(Slot::Grad);
-    for c in &chunks {
-        let pt = c.pixels(g);
-        let ld = c.nb * pt;
-        for i in 0..c.nb {
-            im2col(
-                &x,
-                g,
-                c.n0 + i,
-                0..g.c_in,
-                c.oh0..c.oh1,
-                &mut col[i * pt..],
-                ld,
-            );
+    let chunks = g.chunks(g.c_in * g.kh * g.kw);
+    // Each thread sums a contiguous run of chunks; the runs are then added in order, so the
+    // result depends only on the thread count.
+    let threads = candle_core::utils::get_num_threads().max(1);
+    let run = |cs: &[Chunk]| -> Result<Vec<T>> {
+        let mut dw = vec![T::from_f64(0.0); g.c_out * g.k_g()];
+        for c in cs {
+            weight_grad_chunk(g, &x, dys, dyl.start_offset(), c, &mut dw)?;
         }
-        // dY rows for this chunk: one image with all its rows is a strided view, otherwise gather.
-        let (dy_s, dy_base, dy_ld) = if c.nb == 1 {
-            let off = dy_off + c.n0 * g.c_out * p + c.oh0 * g.w_out;
-            (std::borrow::Cow::Borrowed(dys), off, p)
-        } else {
-            dyb.clear();
-            for o in 0..g.c_out {
-                for i in 0..c.nb {
-                    let at = dy_off + ((c.n0 + i) * g.c_out + o) * p;
-                    dyb.extend_from_slice(&dy[at..at + p]);
-                }
-            }
-            let owned = T::to_cpu_storage_owned(std::mem::take(&mut dyb));
-            (std::borrow::Cow::Owned(owned), 0, ld)
-        };
-        let col_s = T::to_cpu_storage_owned(col);
-        for grp in 0..g.groups {
-            let ll = layout(&[1, m, ld], &[0, dy_ld, 1], dy_base + grp * m * dy_ld);
-            let rl = layout(&[1, ld, k], &[0, 1, ld], grp * k * ld);
-            let part = matmul::<T>(&dy_s, &ll, &col_s, &rl)?;
-            for (d, &s) in dw[grp * m * k..(grp + 1) * m * k].iter_mut().zip(&part) {
-                *d += s;
-            }
-        }
-        col = T::cpu_storage_data(col_s)?;
-        if let std::borrow::Cow::Owned(s) = dy_s {
-            dyb = T::cpu_storage_data(s)?;
+        Ok(dw)
+    };
+    if !parallel(chunks.len()) {
+        return Ok(T::to_cpu_storage_owned(run(&chunks)?));
+    }
+    let parts: Vec<Vec<T>> = chunks
+        .par_chunks(chunks.len().div_ceil(threads))
+        .map(run)
+        .collect::<Result<_>>()?;
+    let mut parts = parts.into_iter();
+    let mut dw = parts.next().unwrap_or_default();
+    for part in parts {
+        for (d, s) in dw.iter_mut().zip(part) {
+            *d += s;
         }
     }
-    T::give(Slot::Col, col);
-    T::give(Slot::Grad, dyb);
     Ok(T::to_cpu_storage_owned(dw))
+}
+
+/// Adds one chunk's `dY[g] · col[g]ᵀ` to `dw`. The reduction runs over the pixels of all images
+/// in the chunk: col is `[k_all, nb * pt]` and the chunk's dY is gathered into `[c_out, nb * pt]`.
+fn weight_grad_chunk<T: Scratch>(
+    g: &ConvGeom,
+    x: &View4<'_, T>,
+    dys: &CpuStorage,
+    dy_off: usize,
+    c: &Chunk,
+    dw: &mut [T],
+) -> Result<()> {
+    let (p, m, k) = (g.p_out(), g.c_out_g(), g.k_g());
+    let k_all = g.c_in * g.kh * g.kw;
+    let pt = c.pixels(g);
+    let ld = c.nb * pt;
+    let mut col = T::take_len(Slot::Col, k_all * ld);
+    for i in 0..c.nb {
+        im2col(
+            x,
+            g,
+            c.n0 + i,
+            0..g.c_in,
+            c.oh0..c.oh1,
+            &mut col[i * pt..],
+            ld,
+        );
+    }
+    // dY rows for this chunk: one image is a strided view, several are gathered.
+    let (dy_s, dy_base, dy_ld) = if c.nb == 1 {
+        let off = dy_off + c.n0 * g.c_out * p + c.oh0 * g.w_out;
+        (Cow::Borrowed(dys), off, p)
+    } else {
+        let dy = T::cpu_storage_as_slice(dys)?;
+        let mut dyb = T::take(Slot::Grad);
+        dyb.clear();
+        for o in 0..g.c_out {
+            for i in 0..c.nb {
+                let at = dy_off + ((c.n0 + i) * g.c_out + o) * p;
+                dyb.extend_from_slice(&dy[at..at + p]);
+            }
+        }
+        (Cow::Owned(T::to_cpu_storage_owned(dyb)), 0, ld)
+    };
+    let col_s = T::to_cpu_storage_owned(col);
+    for grp in 0..g.groups {
+        let ll = layout(&[1, m, ld], &[0, dy_ld, 1], dy_base + grp * m * dy_ld);
+        let rl = layout(&[1, ld, k], &[0, 1, ld], grp * k * ld);
+        let part = matmul::<T>(&dy_s, &ll, &col_s, &rl)?;
+        for (d, &s) in dw[grp * m * k..(grp + 1) * m * k].iter_mut().zip(&part) {
+            *d += s;
+        }
+    }
+    T::give(Slot::Col, T::cpu_storage_data(col_s)?);
+    if let Cow::Owned(s) = dy_s {
+        T::give(Slot::Grad, T::cpu_storage_data(s)?);
+    }
+    Ok(())
 }

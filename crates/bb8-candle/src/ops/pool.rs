@@ -42,23 +42,45 @@ pub fn upsample_nearest2x(x: &Tensor) -> Result<Tensor> {
         .reshape((n, c, 2 * h, 2 * w))
 }
 
-/// Offset `(dh, dw)` of the first maximum of the 2×2 window at input `(2 oh, 2 ow)` of one
-/// plane, as an index `0..4` in row-major order.
-fn argmax2x2<T: WithDType>(x: &View4<'_, T>, plane: usize, oh: usize, ow: usize) -> (usize, T) {
-    let at = |k: usize| plane + (2 * oh + k / 2) * x.stride[2] + (2 * ow + k % 2) * x.stride[3];
-    let mut best = (0, x.data[at(0)]);
-    for k in 1..4 {
-        let v = x.data[at(k)];
-        // `best.1 == best.1` is false only for NaN, which then stays the maximum.
+/// `b` if it is larger than `a` or NaN, else `a`: a maximum that propagates NaN.
+#[inline]
+fn nan_max<T: WithDType>(a: T, b: T) -> T {
+    // `b != b` is true only for NaN.
+    #[allow(clippy::eq_op)]
+    let b_is_nan = b != b;
+    if b > a || b_is_nan {
+        b
+    } else {
+        a
+    }
+}
+
+/// Index `0..4` (row-major in the window) and value of the first maximum of `v`; the first NaN
+/// wins over every number.
+#[inline]
+fn first_max4<T: WithDType>(v: [T; 4]) -> (usize, T) {
+    let mut best = (0, v[0]);
+    for (k, &x) in v.iter().enumerate().skip(1) {
         #[allow(clippy::eq_op)]
         let best_is_nan = best.1 != best.1;
-        #[allow(clippy::eq_op)]
-        let v_is_nan = v != v;
-        if !best_is_nan && (v > best.1 || v_is_nan) {
-            best = (k, v);
+        if !best_is_nan && nan_max(best.1, x) != best.1 {
+            best = (k, x);
         }
     }
     best
+}
+
+/// The four values of the 2×2 window at input `(2 oh, 2 ow)` of the plane starting at `plane`.
+#[inline]
+fn window<T: WithDType>(x: &View4<'_, T>, plane: usize, oh: usize, ow: usize) -> [T; 4] {
+    let at = plane + 2 * oh * x.stride[2] + 2 * ow * x.stride[3];
+    let (sh, sw) = (x.stride[2], x.stride[3]);
+    [
+        x.data[at],
+        x.data[at + sw],
+        x.data[at + sh],
+        x.data[at + sh + sw],
+    ]
 }
 
 fn pool_dims(l: &Layout) -> Result<[usize; 4]> {
@@ -79,7 +101,19 @@ fn pool_fwd<T: WithDType>(s: &CpuStorage, l: &Layout) -> Result<CpuStorage> {
         for b in 0..c {
             let plane = x.plane(a, b);
             for oh in 0..h2 {
-                y.extend((0..w2).map(|ow| argmax2x2(&x, plane, oh, ow).1));
+                let top = plane + 2 * oh * x.stride[2];
+                if x.stride[3] == 1 {
+                    // Two input rows as slices: a branch-free loop the compiler vectorises.
+                    let t = &x.data[top..top + 2 * w2];
+                    let u = &x.data[top + x.stride[2]..top + x.stride[2] + 2 * w2];
+                    y.extend(
+                        t.chunks_exact(2)
+                            .zip(u.chunks_exact(2))
+                            .map(|(t, u)| nan_max(nan_max(t[0], t[1]), nan_max(u[0], u[1]))),
+                    );
+                } else {
+                    y.extend((0..w2).map(|ow| first_max4(window(&x, plane, oh, ow)).1));
+                }
             }
         }
     }
@@ -111,7 +145,7 @@ fn pool_bwd<T: WithDType>(
             let out_plane = (a * c + b) * h * w;
             for oh in 0..h2 {
                 for ow in 0..w2 {
-                    let (k, _) = argmax2x2(&x, plane, oh, ow);
+                    let (k, _) = first_max4(window(&x, plane, oh, ow));
                     dx[out_plane + (2 * oh + k / 2) * w + 2 * ow + k % 2] += dy[i];
                     i += 1;
                 }
