@@ -17,12 +17,8 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde_json::{json, Map, Value};
 
+use crate::assets::{assets_dir, models_dir};
 use crate::error::CliError;
-
-/// The repository's bundled assets (LM-O models, backgrounds, meshes).
-fn assets_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets")
-}
 
 /// Thumbnail side on the contact sheet \[px\].
 const THUMB_W: u32 = 320;
@@ -76,16 +72,7 @@ pub fn run(args: &SynthArgs, out: &mut dyn Write) -> Result<(), CliError> {
         return Err(CliError::input("--count must be at least 1"));
     }
     let assets = assets_dir();
-    let models = args
-        .models
-        .clone()
-        .unwrap_or_else(|| assets.join("lmo/models"));
-    if !models.is_dir() {
-        return Err(CliError::input(format!(
-            "{}: models folder not found",
-            models.display()
-        )));
-    }
+    let models = models_dir(args.models.as_deref())?;
     let objects = load_bop_objects(&models, args.objects.as_deref())?;
     let ids: Vec<u32> = objects.iter().map(|o| o.obj_id).collect();
     let per_image = args.per_image.clamp(1, objects.len());

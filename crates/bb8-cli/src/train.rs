@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use bb8_candle::nets::{SegNetConfig, WindowNetConfig};
 use bb8_data::bop::read_models_info;
@@ -14,11 +14,8 @@ use bb8_data::synth::{
 use bb8_train::recipe::{meta_for, train_all, NetSteps, TrainPlan};
 use clap::Args;
 
+use crate::assets::{assets_dir, models_dir};
 use crate::error::CliError;
-
-fn assets_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets")
-}
 
 /// Options of `bb8 train`.
 #[derive(Debug, Args)]
@@ -88,16 +85,7 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
         _ => {}
     }
     let assets = assets_dir();
-    let models = args
-        .models
-        .clone()
-        .unwrap_or_else(|| assets.join("lmo/models"));
-    if !models.is_dir() {
-        return Err(CliError::input(format!(
-            "{}: models folder not found",
-            models.display()
-        )));
-    }
+    let models = models_dir(args.models.as_deref())?;
     let objects = load_bop_objects(&models, Some(&args.objects))?;
     let infos = read_models_info(models.join("models_info.json"))?;
     let discrete: BTreeMap<u32, Vec<[f64; 16]>> = infos
