@@ -15,6 +15,7 @@ pub mod mesh;
 pub mod ply;
 pub mod results;
 pub mod synth;
+pub mod viz;
 
 pub use bop::BopDataset;
 pub use error::{DataError, Result};
