@@ -4,6 +4,7 @@
 #![warn(missing_docs)]
 
 pub mod error;
+pub mod json;
 pub mod nets;
 pub mod ops;
 pub mod pipeline;

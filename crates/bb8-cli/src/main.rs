@@ -12,6 +12,7 @@
 mod assets;
 mod error;
 mod eval;
+mod predict;
 mod score;
 mod synth;
 mod table;
@@ -54,6 +55,8 @@ struct Cli {
 enum Command {
     /// Run a weights set on every target image of a BOP split, write a BOP19 results CSV and score it
     Eval(eval::EvalArgs),
+    /// Estimate the poses of objects in images (one, several or a folder): JSON and overlay pictures
+    Predict(predict::PredictArgs),
     /// Score a BOP19 results CSV against a BOP dataset split (AR_MSSD, AR_MSPD, ADD(-S), 2D projection, 5cm5°)
     Score(score::ScoreArgs),
     /// Render a synthetic training set from object meshes, in BOP layout, with a contact sheet
@@ -66,6 +69,7 @@ enum Command {
 fn dispatch(command: &Command, out: &mut dyn Write) -> Result<(), CliError> {
     match command {
         Command::Eval(args) => eval::run(args, out),
+        Command::Predict(args) => predict::run(args, out),
         Command::Score(args) => score::run(args, out),
         Command::Synth(args) => synth::run(args, out),
         Command::Train(args) => train::run(args, out),
@@ -184,7 +188,7 @@ mod tests {
         assert_eq!(e, Some(ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand));
         assert_eq!(
             missing_command_message(),
-            "no command given (commands: eval, score, synth, train); try 'bb8 --help'"
+            "no command given (commands: eval, predict, score, synth, train); try 'bb8 --help'"
         );
     }
 

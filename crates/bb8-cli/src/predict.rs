@@ -1,0 +1,541 @@
+//! `bb8 predict`: the poses of the objects of a weights set in one image, a
+//! list of images or a folder of images (as a photo set or the frames of a
+//! video), with the weights loaded once.
+//!
+//! Output: a summary on stdout; with `--json` the poses, one
+//! [`ImageRecord`] per image (schema in [`bb8_candle::json`]); with `--out`
+//! (one image) or `--out-dir` an overlay picture with each estimate's box,
+//! or cylinder for an object of revolution, in blue ([`bb8_data::viz`]).
+//!
+//! Every input is checked before the first image is processed, and outputs
+//! are written only when all images are done: overlays are staged in a
+//! temporary folder beside `--out-dir` and moved in at the end, files are
+//! written to a temporary name and renamed, so a failure leaves no partial
+//! output behind.
+
+use std::collections::BTreeSet;
+use std::fs;
+use std::io::{Cursor, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use bb8_candle::json::{EstimateRecord, ImageRecord};
+use bb8_candle::{Bb8, Estimate, EstimateOptions, ImageRgb8};
+use bb8_core::{Bbox3, Intrinsics};
+use bb8_data::viz::{draw_pose, ESTIMATE_BLUE};
+use clap::{ArgGroup, Args};
+use image::RgbImage;
+
+use crate::error::CliError;
+
+/// The file name standing for the standard output in `--json -`.
+const STDOUT_ARG: &str = "-";
+
+/// File extensions `--images DIR` picks up (compared in lower case).
+const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
+
+/// Milliseconds per second.
+const MS_PER_S: f64 = 1e3;
+
+/// Options of `bb8 predict`.
+#[derive(Debug, Args)]
+#[command(
+    group(ArgGroup::new("input").required(true).args(["image", "images"])),
+    after_help = "\
+Examples (the LM-O camera; the bundled LM-O development images):
+  bb8 predict --weights assets/weights/bb8-lmo.safetensors --image assets/lmo-dev/rgb/000102.png \\
+      --camera 572.4114,573.57043,325.2611,242.04899 --out overlay.png --json poses.json
+  bb8 predict --weights W --images assets/lmo-dev/rgb --camera 572.4114,573.57043,325.2611,242.04899 \\
+      --objects 1,5 --out-dir overlays --json -
+
+JSON: {\"weights\", \"camera\": {fx, fy, cx, cy}, \"images\": [one record per image: image, width,
+height, estimate_ms, overlay, estimates: [obj_id, name, R (row-major 3x3, object to camera), t_mm,
+score, corners_px, reprojection_rmse_px, center_px, box_px, range, time_ms per stage]]}.
+Objects that are not found in an image are absent from its estimates."
+)]
+pub struct PredictArgs {
+    /// Weights file (bb8 weights format, weights_format/SPEC.md)
+    #[arg(long, value_name = "FILE")]
+    weights: PathBuf,
+    /// Input image(s), PNG or JPEG (several may follow one --image)
+    #[arg(long, value_name = "IMG", num_args = 1..)]
+    image: Vec<PathBuf>,
+    /// Folder of input images: every .png, .jpg and .jpeg in it, in name order
+    #[arg(long, value_name = "DIR")]
+    images: Option<PathBuf>,
+    /// Pinhole intrinsics of the images, fx,fy,cx,cy in pixels
+    #[arg(long, value_name = "FX,FY,CX,CY", value_parser = parse_camera, allow_hyphen_values = true)]
+    camera: Intrinsics,
+    /// Only these objects (BOP ids, comma-separated); default: every object of the weights
+    #[arg(long, value_name = "IDS", value_delimiter = ',')]
+    objects: Option<Vec<u32>>,
+    /// Overlay picture (PNG) of the one input image, estimates in blue
+    #[arg(long, value_name = "PNG", conflicts_with = "out_dir")]
+    out: Option<PathBuf>,
+    /// Folder for the overlay pictures, one PNG per image named after it (created when missing)
+    #[arg(long, value_name = "DIR")]
+    out_dir: Option<PathBuf>,
+    /// Write the poses as JSON; '-' for the standard output (then no summary is printed)
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+/// Parses `--camera fx,fy,cx,cy`: four finite numbers, focal lengths > 0.
+fn parse_camera(text: &str) -> Result<Intrinsics, String> {
+    let bad = |why: &str| {
+        format!("{why}; expected fx,fy,cx,cy in pixels, e.g. 572.4114,573.57043,325.2611,242.04899")
+    };
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    if parts.len() != 4 {
+        return Err(bad(&format!("{} value(s) given", parts.len())));
+    }
+    let mut v = [0.0f64; 4];
+    for (o, p) in v.iter_mut().zip(&parts) {
+        *o = p
+            .parse::<f64>()
+            .map_err(|_| bad(&format!("`{p}` is not a number")))?;
+        if !o.is_finite() {
+            return Err(bad(&format!("`{p}` is not finite")));
+        }
+    }
+    if v[0] <= 0.0 || v[1] <= 0.0 {
+        return Err(bad("the focal lengths fx and fy must be > 0"));
+    }
+    Intrinsics::new(v[0], v[1], v[2], v[3]).map_err(|e| bad(&e.to_string()))
+}
+
+/// Runs `bb8 predict`.
+pub fn run(args: &PredictArgs, out: &mut dyn Write) -> Result<(), CliError> {
+    let inputs = input_images(args)?;
+    if args.out.is_some() && inputs.len() > 1 {
+        return Err(CliError::input(format!(
+            "--out takes one image and {} were given; use --out-dir for several",
+            inputs.len()
+        )));
+    }
+    let overlays = overlay_paths(args, &inputs)?;
+    let json_path = args.json.as_deref().filter(|p| p.as_os_str() != STDOUT_ARG);
+    if let Some(p) = json_path {
+        check_output_file(p)?;
+    }
+    let net = Bb8::from_file(&args.weights).map_err(|e| {
+        // The loader's message names the file when it could not read it.
+        let (what, path) = (e.to_string(), args.weights.display().to_string());
+        CliError::input(if what.contains(&path) {
+            what
+        } else {
+            format!("{path}: {what}")
+        })
+    })?;
+    check_objects(&net, args)?;
+
+    let mut staging = Staging::new(args.out_dir.as_deref())?;
+    let mut records = Vec::with_capacity(inputs.len());
+    for (input, overlay) in inputs.iter().zip(&overlays) {
+        let (record, picture) = predict_one(&net, args, input, overlay.as_deref())?;
+        if let (Some(picture), Some(path)) = (picture, overlay) {
+            staging.put(path, picture)?;
+        }
+        records.push(record);
+    }
+    staging.commit()?;
+
+    // The weights as given, the intrinsics of every image [px], one record
+    // per input image in input order.
+    let k = &args.camera;
+    let report = serde_json::json!({
+        "weights": args.weights.display().to_string(),
+        "camera": {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy},
+        "images": records,
+    });
+    let json = serde_json::to_string_pretty(&report)
+        .map_err(|e| CliError::input(format!("encoding the JSON report: {e}")))?;
+    if let Some(p) = json_path {
+        write_atomically(p, format!("{json}\n").as_bytes(), "writing the poses")?;
+    }
+    let text = if args.json.as_deref() == Some(Path::new(STDOUT_ARG)) {
+        format!("{json}\n")
+    } else {
+        summary(&records, json_path)
+    };
+    out.write_all(text.as_bytes())
+        .and_then(|()| out.flush())
+        .map_err(|e| CliError::io("<stdout>", "writing the summary", e))
+}
+
+/// The input image files, each checked to exist.
+fn input_images(args: &PredictArgs) -> Result<Vec<PathBuf>, CliError> {
+    let Some(dir) = &args.images else {
+        for p in &args.image {
+            if !p.is_file() {
+                let why = if p.exists() {
+                    "not a file"
+                } else {
+                    "no such file"
+                };
+                return Err(CliError::input(format!("{}: {why}", p.display())));
+            }
+        }
+        return Ok(args.image.clone());
+    };
+    let entries = fs::read_dir(dir).map_err(|e| CliError::io(dir, "listing the images", e))?;
+    let mut files = Vec::new();
+    for entry in entries {
+        let path = entry
+            .map_err(|e| CliError::io(dir, "listing the images", e))?
+            .path();
+        let hidden = path
+            .file_name()
+            .is_some_and(|n| n.to_string_lossy().starts_with('.'));
+        let is_image = path.extension().is_some_and(|e| {
+            IMAGE_EXTENSIONS.contains(&e.to_string_lossy().to_lowercase().as_str())
+        });
+        if path.is_file() && is_image && !hidden {
+            files.push(path);
+        }
+    }
+    files.sort();
+    if files.is_empty() {
+        return Err(CliError::input(format!(
+            "{}: no .png, .jpg or .jpeg file in the folder",
+            dir.display()
+        )));
+    }
+    Ok(files)
+}
+
+/// The overlay file of each input (`None` without `--out`/`--out-dir`),
+/// checked to be writable, unique and none of the inputs.
+fn overlay_paths(args: &PredictArgs, inputs: &[PathBuf]) -> Result<Vec<Option<PathBuf>>, CliError> {
+    let paths: Vec<Option<PathBuf>> = match (&args.out, &args.out_dir) {
+        (Some(p), _) => {
+            check_output_file(p)?;
+            vec![Some(p.clone())]
+        }
+        (None, Some(dir)) => {
+            if dir.exists() && !dir.is_dir() {
+                return Err(CliError::input(format!(
+                    "{}: --out-dir exists and is not a folder",
+                    dir.display()
+                )));
+            }
+            check_parent(dir)?;
+            let mut names = BTreeSet::new();
+            let mut v = Vec::with_capacity(inputs.len());
+            for input in inputs {
+                let stem = input.file_stem().unwrap_or(input.as_os_str());
+                let name = format!("{}.png", stem.to_string_lossy());
+                if !names.insert(name.clone()) {
+                    return Err(CliError::input(format!(
+                        "{}: two input images would write the overlay {name}; rename one",
+                        dir.display()
+                    )));
+                }
+                let path = dir.join(&name);
+                if path.is_dir() {
+                    return Err(CliError::input(format!("{}: is a folder", path.display())));
+                }
+                v.push(Some(path));
+            }
+            v
+        }
+        (None, None) => vec![None; inputs.len()],
+    };
+    for (input, overlay) in inputs.iter().zip(&paths) {
+        if let (Some(o), Ok(i)) = (overlay, input.canonicalize()) {
+            let o_abs = o.canonicalize().ok();
+            if o_abs.as_deref() == Some(i.as_path()) {
+                return Err(CliError::input(format!(
+                    "{}: the overlay would overwrite its input image",
+                    o.display()
+                )));
+            }
+        }
+    }
+    Ok(paths)
+}
+
+/// Every `--objects` id is an object of the weights.
+fn check_objects(net: &Bb8, args: &PredictArgs) -> Result<(), CliError> {
+    let known = net.object_ids();
+    for id in args.objects.iter().flatten() {
+        if !known.contains(id) {
+            return Err(CliError::input(format!(
+                "{}: the weights have no object {id} (they have {})",
+                args.weights.display(),
+                known
+                    .iter()
+                    .map(u32::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Decodes one image, estimates the poses and draws the overlay when one is
+/// wanted (returned as PNG bytes).
+fn predict_one(
+    net: &Bb8,
+    args: &PredictArgs,
+    input: &Path,
+    overlay: Option<&Path>,
+) -> Result<(ImageRecord, Option<Vec<u8>>), CliError> {
+    let bad = |what: String| CliError::input(format!("{}: {what}", input.display()));
+    let img = image::ImageReader::open(input)
+        .map_err(|e| CliError::io(input, "reading the image", e))?
+        .with_guessed_format()
+        .map_err(|e| CliError::io(input, "reading the image", e))?
+        .decode()
+        .map_err(|e| bad(format!("not a readable PNG or JPEG image ({e})")))?
+        .to_rgb8();
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let view = ImageRgb8::new(img.as_raw(), w, h).map_err(|e| bad(e.to_string()))?;
+    let opts = EstimateOptions {
+        objects: args.objects.clone(),
+        ..EstimateOptions::default()
+    };
+    let t0 = Instant::now();
+    let estimates = net
+        .estimate(&view, &args.camera, &opts)
+        .map_err(|e| bad(e.to_string()))?;
+    let estimate_ms = t0.elapsed().as_secs_f64() * MS_PER_S;
+    let picture = match overlay {
+        Some(_) => Some(overlay_png(net, img, &args.camera, &estimates).map_err(bad)?),
+        None => None,
+    };
+    let names = |id: u32| {
+        net.meta()
+            .objects
+            .iter()
+            .find(|o| o.obj_id == id)
+            .map_or_else(String::new, |o| o.name.clone())
+    };
+    let record = ImageRecord {
+        image: input.display().to_string(),
+        width: w,
+        height: h,
+        estimate_ms,
+        overlay: overlay.map(|p| p.display().to_string()),
+        estimates: estimates
+            .iter()
+            .map(|e| EstimateRecord::new(e, &names(e.obj_id)))
+            .collect(),
+    };
+    Ok((record, picture))
+}
+
+/// The overlay picture: each estimate's box (or cylinder) in blue, as PNG bytes.
+fn overlay_png(
+    net: &Bb8,
+    mut img: RgbImage,
+    k: &Intrinsics,
+    estimates: &[Estimate],
+) -> Result<Vec<u8>, String> {
+    for e in estimates {
+        let info = net
+            .meta()
+            .objects
+            .iter()
+            .find(|o| o.obj_id == e.obj_id)
+            .ok_or_else(|| format!("object {} is not in the weights", e.obj_id))?;
+        let bbox = Bbox3::from_extents(info.bbox_min_mm, info.bbox_size_mm)
+            .map_err(|err| format!("object {}: box: {err}", e.obj_id))?;
+        let symmetry = info
+            .symmetry()
+            .map_err(|err| format!("object {}: {err}", e.obj_id))?;
+        draw_pose(&mut img, k, &e.pose, &bbox, &symmetry, ESTIMATE_BLUE)
+            .map_err(|err| format!("drawing object {}: {err}", e.obj_id))?;
+    }
+    let mut bytes = Vec::new();
+    img.write_to(&mut Cursor::new(&mut bytes), image::ImageFormat::Png)
+        .map_err(|e| format!("encoding the overlay: {e}"))?;
+    Ok(bytes)
+}
+
+/// The summary printed on stdout.
+fn summary(records: &[ImageRecord], json_path: Option<&Path>) -> String {
+    let mut s = String::new();
+    for r in records {
+        s.push_str(&format!(
+            "{} ({}x{}): {} estimate(s) in {:.1} ms\n",
+            r.image,
+            r.width,
+            r.height,
+            r.estimates.len(),
+            r.estimate_ms
+        ));
+        for e in &r.estimates {
+            s.push_str(&format!(
+                "  {:>3} {:<12} t = [{:8.1} {:8.1} {:8.1}] mm  score {:.3}  rmse {:.2} px\n",
+                e.obj_id, e.name, e.t_mm[0], e.t_mm[1], e.t_mm[2], e.score, e.reprojection_rmse_px
+            ));
+        }
+        if let Some(o) = &r.overlay {
+            s.push_str(&format!("  overlay {o}\n"));
+        }
+    }
+    if let Some(p) = json_path {
+        s.push_str(&format!("poses written to {}\n", p.display()));
+    }
+    s
+}
+
+/// An output file's folder exists and the file is not a folder.
+fn check_output_file(path: &Path) -> Result<(), CliError> {
+    if path.is_dir() {
+        return Err(CliError::input(format!("{}: is a folder", path.display())));
+    }
+    check_parent(path)
+}
+
+/// The folder `path` would be created in exists.
+fn check_parent(path: &Path) -> Result<(), CliError> {
+    let dir = parent_dir(path);
+    if dir.is_dir() {
+        Ok(())
+    } else {
+        Err(CliError::input(format!(
+            "{}: the folder {} does not exist",
+            path.display(),
+            dir.display()
+        )))
+    }
+}
+
+/// The folder a path lies in (`.` for a bare name).
+fn parent_dir(path: &Path) -> &Path {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    }
+}
+
+/// Writes `bytes` to a temporary file beside `path` and renames it over
+/// `path`; on failure the temporary file is removed and `path` untouched.
+fn write_atomically(path: &Path, bytes: &[u8], doing: &'static str) -> Result<(), CliError> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = parent_dir(path).join(format!(".{name}.{}.tmp", std::process::id()));
+    let written = fs::File::create(&tmp)
+        .and_then(|mut f| f.write_all(bytes).and_then(|()| f.sync_all()))
+        .map_err(|e| CliError::io(&tmp, doing, e))
+        .and_then(|()| fs::rename(&tmp, path).map_err(|e| CliError::io(path, doing, e)));
+    if written.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    written
+}
+
+/// Where overlays wait until every image is done: a hidden folder beside
+/// `--out-dir`, removed on drop; without `--out-dir`, files are written
+/// atomically when committed.
+struct Staging {
+    /// `(--out-dir, staging folder)`.
+    dirs: Option<(PathBuf, PathBuf)>,
+    /// `(final path, bytes)` of the overlays written without `--out-dir`.
+    pending: Vec<(PathBuf, Vec<u8>)>,
+}
+
+impl Staging {
+    fn new(out_dir: Option<&Path>) -> Result<Self, CliError> {
+        let dirs = match out_dir {
+            Some(dir) => {
+                let name = dir
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| "overlays".into());
+                let tmp = parent_dir(dir).join(format!(".{name}.partial-{}", std::process::id()));
+                fs::create_dir_all(&tmp)
+                    .map_err(|e| CliError::io(&tmp, "creating the overlay folder", e))?;
+                Some((dir.to_path_buf(), tmp))
+            }
+            None => None,
+        };
+        Ok(Self {
+            dirs,
+            pending: Vec::new(),
+        })
+    }
+
+    /// Keeps the overlay bound for `path`.
+    fn put(&mut self, path: &Path, png: Vec<u8>) -> Result<(), CliError> {
+        match &self.dirs {
+            Some((_, tmp)) => {
+                let name = path.file_name().unwrap_or(path.as_os_str());
+                let staged = tmp.join(name);
+                fs::write(&staged, &png)
+                    .map_err(|e| CliError::io(&staged, "writing the overlay", e))
+            }
+            None => {
+                self.pending.push((path.to_path_buf(), png));
+                Ok(())
+            }
+        }
+    }
+
+    /// Moves every overlay to its place.
+    fn commit(&self) -> Result<(), CliError> {
+        for (path, bytes) in &self.pending {
+            write_atomically(path, bytes, "writing the overlay")?;
+        }
+        let Some((dir, tmp)) = &self.dirs else {
+            return Ok(());
+        };
+        fs::create_dir_all(dir).map_err(|e| CliError::io(dir, "creating the overlay folder", e))?;
+        let entries =
+            fs::read_dir(tmp).map_err(|e| CliError::io(tmp, "listing the overlays", e))?;
+        for entry in entries {
+            let from = entry
+                .map_err(|e| CliError::io(tmp, "listing the overlays", e))?
+                .path();
+            let to = dir.join(from.file_name().unwrap_or(from.as_os_str()));
+            fs::rename(&from, &to).map_err(|e| CliError::io(&to, "moving the overlay", e))?;
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Staging {
+    fn drop(&mut self) {
+        if let Some((_, tmp)) = &self.dirs {
+            let _ = fs::remove_dir_all(tmp);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn camera_parses_four_finite_numbers() {
+        let k = parse_camera("572.4114, 573.57043,325.2611,242.04899").unwrap();
+        assert_eq!(
+            (k.fx, k.fy, k.cx, k.cy),
+            (572.4114, 573.57043, 325.2611, 242.04899)
+        );
+        assert!(parse_camera("1,1,-5,0").is_ok());
+    }
+
+    #[test]
+    fn bad_cameras_say_why() {
+        for (text, why) in [
+            ("1,2,3", "3 value(s) given"),
+            ("1,2,3,4,5", "5 value(s) given"),
+            ("1,2,x,4", "`x` is not a number"),
+            ("1,nan,3,4", "`nan` is not finite"),
+            ("inf,1,3,4", "`inf` is not finite"),
+            ("0,1,3,4", "must be > 0"),
+            ("1,-1,3,4", "must be > 0"),
+            ("", "1 value(s) given"),
+        ] {
+            let e = parse_camera(text).unwrap_err();
+            assert!(e.contains(why), "{text}: {e}");
+            assert!(e.contains("fx,fy,cx,cy"), "{e}");
+        }
+    }
+}
