@@ -54,6 +54,13 @@ pub enum Error {
         /// What is wrong.
         what: String,
     },
+    /// An object mesh of the weights file is unusable (format 1.1 meshes).
+    BadMesh {
+        /// The object's BOP id.
+        obj_id: u32,
+        /// What is wrong.
+        what: String,
+    },
     /// An input (image, intrinsics, option) is invalid.
     BadInput {
         /// What is wrong.
@@ -107,6 +114,7 @@ impl fmt::Display for Error {
                 write!(f, "tensor `{name}` holds NaN or infinite values")
             }
             Self::BadMetadata { key, what } => write!(f, "metadata `{key}`: {what}"),
+            Self::BadMesh { obj_id, what } => write!(f, "mesh of object {obj_id}: {what}"),
             Self::BadInput { what } => write!(f, "invalid input: {what}"),
         }
     }

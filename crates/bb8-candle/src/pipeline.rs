@@ -5,7 +5,11 @@
 //!       ─► fine f² on the active cells' region ─► τ₂ ─► largest component (64×48)
 //!       ─► centroid, box ─► window W ─► [classifier k: range, mirror W]
 //!       ─► corner net g ─► [un-mirror] ─► EPnP + refinement ─► [π for r3/r4]
+//!       ─► [N × (render the pose ─► refiner h ─► corners += Δ ─► EPnP)]
 //! ```
+//!
+//! The last line is the optional refinement of §3.4 (see [`crate::refine`]),
+//! run when [`EstimateOptions::refine_iterations`] > 0.
 //!
 //! Weights are loaded once; per frame, nothing is read from disk.
 
@@ -24,8 +28,12 @@ use bb8_core::{
 };
 use candle_core::{Module, Tensor, D};
 
+use crate::mesh::ObjectMesh;
 use crate::nets::{SegNet, WindowNet};
 use crate::preprocess::{rgb8_to_tensor, ImageRgb8};
+use crate::refine::{
+    RefineCtx, RefineKind, RefineTiming, Refined, RenderScratch, MAX_REFINE_ITERATIONS,
+};
 use crate::weights::{NetConfig, NetRole, ObjectInfo, WeightsFile, WeightsMeta};
 use crate::{Error, Result};
 
@@ -57,6 +65,10 @@ pub struct StageTimings {
     pub corners_s: f64,
     /// EPnP with refinement.
     pub pnp_s: f64,
+    /// Refinement iterations run (§3.4).
+    pub refine_iterations: usize,
+    /// Each refinement iteration; entries past `refine_iterations` are zero.
+    pub refine: [RefineTiming; MAX_REFINE_ITERATIONS],
 }
 
 impl StageTimings {
@@ -68,6 +80,7 @@ impl StageTimings {
             + self.classifier_s
             + self.corners_s
             + self.pnp_s
+            + self.refine.iter().map(RefineTiming::total_s).sum::<f64>()
     }
 }
 
@@ -91,6 +104,8 @@ pub struct Estimate {
     pub box_px: Box2,
     /// The pose range the classifier chose (symmetric objects).
     pub range: Option<PoseRange>,
+    /// Refinement updates applied to the pose (at most the iterations asked).
+    pub refine_updates: usize,
     /// Per-stage times for this object (shared stages counted in full).
     pub timings: StageTimings,
 }
@@ -103,6 +118,12 @@ pub struct EstimateOptions {
     /// Skip segmentation and use these 2D boxes \[px\] (e.g. the ground truth,
     /// to score the pose net alone as the paper's Table 1 does).
     pub known_boxes: Option<BTreeMap<u32, Box2>>,
+    /// Refinement iterations (paper §3.4; 0: none, the paper uses 2, at most
+    /// [`MAX_REFINE_ITERATIONS`]). Needs the object's refiner of
+    /// `refine_kind` and its mesh in the weights file.
+    pub refine_iterations: usize,
+    /// Which refiner to run.
+    pub refine_kind: RefineKind,
 }
 
 /// Loaded nets and object data, ready to estimate poses.
@@ -113,6 +134,8 @@ pub struct Bb8 {
     fine: SegNet,
     corners: WindowNet,
     classifiers: BTreeMap<u32, WindowNet>,
+    refiners: BTreeMap<(u32, RefineKind), WindowNet>,
+    meshes: BTreeMap<u32, ObjectMesh>,
     objects: Vec<ObjectState>,
     epnp: EpnpConfig,
 }
@@ -150,9 +173,19 @@ impl Bb8 {
             }
         };
         let mut classifiers = BTreeMap::new();
+        let mut refiners = BTreeMap::new();
         for key in meta.nets.keys() {
-            if let Some(NetRole::Classifier(id)) = NetRole::parse(key) {
-                classifiers.insert(id, window(key)?);
+            match NetRole::parse(key) {
+                Some(NetRole::Classifier(id)) => {
+                    classifiers.insert(id, window(key)?);
+                }
+                Some(NetRole::RefinerMask(id)) => {
+                    refiners.insert((id, RefineKind::Mask), window(key)?);
+                }
+                Some(NetRole::RefinerColor(id)) => {
+                    refiners.insert((id, RefineKind::Color), window(key)?);
+                }
+                _ => {}
             }
         }
         let mut objects = Vec::with_capacity(meta.objects.len());
@@ -169,6 +202,8 @@ impl Bb8 {
             fine: seg("fine")?,
             corners: window("corners")?,
             classifiers,
+            refiners,
+            meshes: w.meshes().clone(),
             objects,
             epnp: EpnpConfig::default(),
             meta,
@@ -207,6 +242,17 @@ impl Bb8 {
                 })
                 .collect::<Result<_>>()?,
         };
+        if opts.refine_iterations > MAX_REFINE_ITERATIONS {
+            return Err(Error::input(format!(
+                "{} refinement iterations asked; at most {MAX_REFINE_ITERATIONS}",
+                opts.refine_iterations
+            )));
+        }
+        if opts.refine_iterations > 0 {
+            for &i in &wanted {
+                self.refine_ctx(self.objects[i].info.obj_id, opts.refine_kind)?;
+            }
+        }
         let mut shared = StageTimings::default();
         let located: Vec<(usize, Option<Located>)> = match &opts.known_boxes {
             Some(boxes) => wanted
@@ -231,7 +277,7 @@ impl Bb8 {
             let Some(loc) = loc else { continue };
             let mut t = shared;
             t.fine_s = loc.fine_s;
-            if let Some(e) = self.pose_of(image, k, i, &loc, &mut t)? {
+            if let Some(e) = self.pose_of(image, k, i, &loc, opts, &mut t)? {
                 out.push(e);
             }
         }
@@ -366,6 +412,7 @@ impl Bb8 {
         k: &Intrinsics,
         i: usize,
         loc: &Located,
+        opts: &EstimateOptions,
         t: &mut StageTimings,
     ) -> Result<Option<Estimate>> {
         let obj = &self.objects[i];
@@ -433,17 +480,158 @@ impl Bb8 {
             None => sol.pose,
         };
         t.pnp_s = t2.elapsed().as_secs_f64();
-        Ok(Some(Estimate {
-            obj_id: obj.info.obj_id,
+        let mut refined = Refined {
             pose,
             corners_px,
             reprojection_rmse_px: sol.reprojection_rmse_px,
+            updates: 0,
+            iterations: 0,
+            timings: Default::default(),
+        };
+        if opts.refine_iterations > 0 {
+            let ctx = self.refine_ctx(obj.info.obj_id, opts.refine_kind)?;
+            if mirrored {
+                // The refiner sees the unmirrored window.
+                resample_rgb8(
+                    image.data,
+                    image.width,
+                    image.height,
+                    &window.resample_spec(false),
+                    &mut win_rgb,
+                )?;
+            }
+            refined = ctx.run(&win_rgb, &window, k, refined, opts.refine_iterations)?;
+            t.refine_iterations = refined.iterations;
+            t.refine = refined.timings;
+        }
+        Ok(Some(Estimate {
+            obj_id: obj.info.obj_id,
+            pose: refined.pose,
+            corners_px: refined.corners_px,
+            reprojection_rmse_px: refined.reprojection_rmse_px,
             score: loc.score,
             center_px: loc.center_px,
             box_px: loc.box_px,
             range,
+            refine_updates: refined.updates,
             timings: *t,
         }))
+    }
+
+    /// The refiner of `kind` and the mesh of object `obj_id`, or an error
+    /// that says which is missing.
+    fn refine_ctx(&self, obj_id: u32, kind: RefineKind) -> Result<RefineCtx<'_>> {
+        let obj = self
+            .objects
+            .iter()
+            .find(|o| o.info.obj_id == obj_id)
+            .ok_or_else(|| Error::input(format!("this weights set has no object {obj_id}")))?;
+        let net = self.refiners.get(&(obj_id, kind)).ok_or_else(|| {
+            Error::input(format!(
+                "this weights set has no {kind:?} refiner for object {obj_id} (net `{}`)",
+                kind.net_key(obj_id)
+            ))
+        })?;
+        let mesh = self.meshes.get(&obj_id).ok_or_else(|| {
+            Error::input(format!(
+                "this weights file has no mesh for object {obj_id} (`mesh.{obj_id}.*`, format \
+                 1.1); the refiner renders it, so refinement is unavailable"
+            ))
+        })?;
+        Ok(RefineCtx {
+            net,
+            mesh,
+            corners_obj: &obj.corners_obj,
+            spec: &self.meta.input,
+            epnp: &self.epnp,
+            kind,
+        })
+    }
+
+    /// Whether object `obj_id` can be refined with `kind` (refiner and mesh present).
+    pub fn can_refine(&self, obj_id: u32, kind: RefineKind) -> bool {
+        self.refine_ctx(obj_id, kind).is_ok()
+    }
+
+    /// The object meshes of the weights file, by BOP id.
+    pub fn meshes(&self) -> &BTreeMap<u32, ObjectMesh> {
+        &self.meshes
+    }
+
+    /// Refines `pose` of object `obj_id` for `iterations` steps (paper
+    /// §3.4) in `window` of `image` (camera `k`): what
+    /// [`Bb8::estimate`] runs after EPnP. The returned corners and RMSE are
+    /// those of the last update (the projections of `pose` when none applied).
+    #[allow(clippy::too_many_arguments)]
+    pub fn refine(
+        &self,
+        image: &ImageRgb8<'_>,
+        k: &Intrinsics,
+        obj_id: u32,
+        window: &Window,
+        pose: &ObjToCam,
+        kind: RefineKind,
+        iterations: usize,
+    ) -> Result<Refined> {
+        k.validate()?;
+        ImageRgb8::new(image.data, image.width, image.height)?;
+        let ctx = self.refine_ctx(obj_id, kind)?;
+        let s = window.size_px;
+        if s != self.meta.window_rule.size_px {
+            return Err(Error::input(format!(
+                "window of {s} px; the refiner takes {} px",
+                self.meta.window_rule.size_px
+            )));
+        }
+        let mut win_rgb = vec![0u8; s * s * 3];
+        resample_rgb8(
+            image.data,
+            image.width,
+            image.height,
+            &window.resample_spec(false),
+            &mut win_rgb,
+        )?;
+        let start = Refined {
+            pose: *pose,
+            corners_px: bb8_core::project_points(ctx.corners_obj, pose, k)?,
+            reprojection_rmse_px: 0.0,
+            updates: 0,
+            iterations: 0,
+            timings: Default::default(),
+        };
+        ctx.run(&win_rgb, window, k, start, iterations)
+    }
+
+    /// The refiner input (`[1, 4 or 6, s, s]`) for object `obj_id` at `pose`
+    /// from the unmirrored window pixels `window_rgb` (`s × s × 3`) of
+    /// `window` (camera `k`): exactly what each refinement iteration feeds
+    /// its net.
+    pub fn refiner_input(
+        &self,
+        obj_id: u32,
+        kind: RefineKind,
+        window_rgb: &[u8],
+        window: &Window,
+        k: &Intrinsics,
+        pose: &ObjToCam,
+    ) -> Result<Tensor> {
+        let ctx = self.refine_ctx(obj_id, kind)?;
+        let s = window.size_px;
+        let win_planes = crate::preprocess::rgb8_to_planes(window_rgb, s, s, ctx.spec)?;
+        let mut planes = Vec::new();
+        ctx.input(
+            &win_planes,
+            pose,
+            &window.intrinsics(k)?,
+            s,
+            &mut RenderScratch::default(),
+            &mut planes,
+        )?;
+        Ok(Tensor::from_vec(
+            planes,
+            (1, kind.in_channels(), s, s),
+            &candle_core::Device::Cpu,
+        )?)
     }
 }
 

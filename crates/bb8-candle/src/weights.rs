@@ -1,7 +1,8 @@
 //! The bb8 weights file (see `weights_format/SPEC.md`): safetensors tensors
 //! named by module path, and `__metadata__` keys that describe the nets, the
-//! objects and how the file was made. [`WeightsFile::from_bytes`] checks
-//! everything before the first forward pass.
+//! objects and how the file was made, and (format 1.1) the object meshes the
+//! refiners render (`mesh.<obj_id>.*`, see [`crate::mesh`]).
+//! [`WeightsFile::from_bytes`] checks everything before the first forward pass.
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
@@ -11,11 +12,12 @@ use candle_nn::{VarBuilder, VarMap};
 use safetensors::{Dtype, SafeTensors};
 use serde::{Deserialize, Serialize};
 
+use crate::mesh::{self, MeshViews, ObjectMesh};
 use crate::nets::{SegNet, SegNetConfig, WindowNet, WindowNetConfig, WindowNetKind};
 use crate::{Error, Result};
 
 /// The format version this crate writes.
-pub const FORMAT_VERSION: &str = "1.0";
+pub const FORMAT_VERSION: &str = "1.1";
 /// The major version this crate reads; other majors are rejected.
 pub const FORMAT_MAJOR: u32 = 1;
 /// Largest weights file accepted \[bytes\]; shipped sets are a few MB.
@@ -554,12 +556,14 @@ mod erased {
     }
 }
 
-/// A checked weights file: metadata plus F32 tensors on the CPU.
+/// A checked weights file: metadata, F32 net tensors on the CPU and the
+/// object meshes (none in a format 1.0 file).
 #[derive(Debug, Clone)]
 pub struct WeightsFile {
     /// The parsed metadata.
     pub meta: WeightsMeta,
     tensors: HashMap<String, Tensor>,
+    meshes: BTreeMap<u32, ObjectMesh>,
 }
 
 impl WeightsFile {
@@ -588,7 +592,19 @@ impl WeightsFile {
         let meta = WeightsMeta::from_map(map)?;
         let expected = expected_shapes(&meta)?;
         let mut tensors = HashMap::with_capacity(expected.len());
+        let mut mesh_views: BTreeMap<u32, MeshViews<'_>> = BTreeMap::new();
         for (name, view) in st.iter() {
+            if let Some((id, part)) = mesh::parse_tensor_name(name) {
+                let views = id.map(|id| mesh_views.entry(id).or_default());
+                let slot = match (views, part) {
+                    (Some(v), mesh::VERTICES_PART) => &mut v.vertices,
+                    (Some(v), mesh::FACES_PART) => &mut v.faces,
+                    (Some(v), mesh::COLORS_PART) => &mut v.colors,
+                    _ => return Err(Error::ExtraTensor { name: name.into() }),
+                };
+                *slot = Some((name.to_string(), view));
+                continue;
+            }
             let Some(shape) = expected.get(name) else {
                 return Err(Error::ExtraTensor { name: name.into() });
             };
@@ -605,7 +621,22 @@ impl WeightsFile {
         if let Some(name) = expected.keys().find(|n| !tensors.contains_key(*n)) {
             return Err(Error::MissingTensor { name: name.clone() });
         }
-        Ok(Self { meta, tensors })
+        let mut meshes = BTreeMap::new();
+        for (id, views) in &mesh_views {
+            let obj = meta.object(*id).ok_or_else(|| Error::BadMesh {
+                obj_id: *id,
+                what: format!("the file has a mesh for object {id}, which is not in `bb8.objects`"),
+            })?;
+            let m = views.decode(*id)?;
+            let bbox = bb8_core::Bbox3::from_extents(obj.bbox_min_mm, obj.bbox_size_mm)?;
+            m.check_inside(*id, &bbox, obj.diameter_mm)?;
+            meshes.insert(*id, m);
+        }
+        Ok(Self {
+            meta,
+            tensors,
+            meshes,
+        })
     }
 
     /// Reads and checks a weights file from disk.
@@ -645,9 +676,14 @@ impl WeightsFile {
         VarBuilder::from_tensors(sub, DType::F32, &Device::Cpu)
     }
 
-    /// All tensors, by full name.
+    /// All net tensors, by full name.
     pub fn tensors(&self) -> &HashMap<String, Tensor> {
         &self.tensors
+    }
+
+    /// The object meshes, by BOP id (empty for a format 1.0 file).
+    pub fn meshes(&self) -> &BTreeMap<u32, ObjectMesh> {
+        &self.meshes
     }
 }
 
@@ -710,6 +746,16 @@ pub fn build_net(vm: &VarMap, cfg: &NetConfig) -> Result<AnyNet> {
     })
 }
 
+/// Builds the net of `cfg` for training, with batch norms in its trunk
+/// (fold them with [`crate::nets::fold_batch_norms`] before writing).
+pub fn build_net_for_training(vm: &VarMap, cfg: &NetConfig) -> Result<AnyNet> {
+    let vb = VarBuilder::from_varmap(vm, DType::F32, &Device::Cpu);
+    Ok(match cfg {
+        NetConfig::Seg(c) => AnyNet::Seg(SegNet::load_for_training(vb, c)?),
+        NetConfig::Window(c) => AnyNet::Window(WindowNet::load_for_training(vb, c)?),
+    })
+}
+
 /// Whether to store tensors as F32 or F16.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum StoreDtype {
@@ -719,13 +765,15 @@ pub enum StoreDtype {
     F16,
 }
 
-/// Writes a weights file: `nets` maps each net key to its variables. The file
-/// is written to a temporary name beside `path` and renamed, so a failure
-/// never leaves a half-written file.
+/// Writes a weights file: `nets` maps each net key to its variables, `meshes`
+/// each object id to its render mesh (always stored as F32/U32/U8, whatever
+/// `dtype` says for the nets). The file is written to a temporary name beside
+/// `path` and renamed, so a failure never leaves a half-written file.
 pub fn write_weights(
     path: &Path,
     meta: &WeightsMeta,
     nets: &BTreeMap<String, VarMap>,
+    meshes: &BTreeMap<u32, ObjectMesh>,
     dtype: StoreDtype,
 ) -> Result<()> {
     meta.validate()?;
@@ -764,6 +812,15 @@ pub fn write_weights(
         .find(|n| !tensors.iter().any(|(m, _)| m == *n))
     {
         return Err(Error::MissingTensor { name: name.clone() });
+    }
+    for (id, m) in meshes {
+        let obj = meta.object(*id).ok_or_else(|| Error::BadMesh {
+            obj_id: *id,
+            what: format!("object {id} is not in the metadata's objects"),
+        })?;
+        let bbox = bb8_core::Bbox3::from_extents(obj.bbox_min_mm, obj.bbox_size_mm)?;
+        m.check_inside(*id, &bbox, obj.diameter_mm)?;
+        tensors.extend(m.to_tensors(*id)?);
     }
     let bytes = safetensors::serialize(
         tensors.iter().map(|(n, t)| (n.as_str(), t)),

@@ -6,13 +6,33 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use bb8_candle::bb8_core::{Box2, Intrinsics};
-use bb8_candle::{Bb8, EstimateOptions, ImageRgb8};
+use bb8_candle::bb8_core::nalgebra::{Point2, Rotation3, Vector3};
+use bb8_candle::bb8_core::window::Window;
+use bb8_candle::bb8_core::{Box2, Intrinsics, ObjToCam};
+use bb8_candle::refine::MAX_REFINE_ITERATIONS;
+use bb8_candle::{Bb8, EstimateOptions, ImageRgb8, RefineKind};
+
+fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../weights_format/fixtures")
+        .join(name)
+}
 
 fn bb8() -> Bb8 {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../weights_format/fixtures/valid.safetensors");
-    Bb8::from_file(&p).unwrap()
+    Bb8::from_file(&fixture("valid.safetensors")).unwrap()
+}
+
+fn known_box() -> BTreeMap<u32, Box2> {
+    [(
+        7,
+        Box2 {
+            u_min: 300.0,
+            v_min: 200.0,
+            u_max: 360.0,
+            v_max: 270.0,
+        },
+    )]
+    .into()
 }
 
 fn image() -> Vec<u8> {
@@ -43,6 +63,7 @@ fn known_box_gives_a_deterministic_estimate_or_none() {
     let opts = EstimateOptions {
         objects: None,
         known_boxes: Some(boxes),
+        ..Default::default()
     };
     let a = net.estimate(&img, &k(), &opts).unwrap();
     let b = net.estimate(&img, &k(), &opts).unwrap();
@@ -87,8 +108,146 @@ fn bad_input_is_an_error() {
     let opts = EstimateOptions {
         objects: Some(vec![99]),
         known_boxes: None,
+        ..Default::default()
     };
     let err = net.estimate(&img, &k(), &opts).unwrap_err();
     assert!(err.to_string().contains("99"), "{err}");
     assert!(ImageRgb8::new(&rgb[..100], 640, 480).is_err());
+}
+
+#[test]
+fn refinement_runs_each_kind_and_is_deterministic() {
+    let net = bb8();
+    let rgb = image();
+    let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
+    let plain = EstimateOptions {
+        known_boxes: Some(known_box()),
+        ..Default::default()
+    };
+    let base = net.estimate(&img, &k(), &plain).unwrap();
+    // The fixture's random corner net still gives a pose for this box.
+    assert_eq!(base.len(), 1);
+    for kind in [RefineKind::Mask, RefineKind::Color] {
+        assert!(net.can_refine(7, kind));
+        let opts = EstimateOptions {
+            refine_iterations: 2,
+            refine_kind: kind,
+            ..plain.clone()
+        };
+        let a = net.estimate(&img, &k(), &opts).unwrap();
+        let b = net.estimate(&img, &k(), &opts).unwrap();
+        assert_eq!(a.len(), base.len());
+        for ((x, y), z) in a.iter().zip(&b).zip(&base) {
+            assert_eq!(x.pose, y.pose);
+            assert!(x.pose.is_finite());
+            let t = &x.timings;
+            assert!((1..=2).contains(&t.refine_iterations), "{kind:?}: {t:?}");
+            assert!(x.refine_updates <= t.refine_iterations);
+            assert!(t.refine[0].render_s > 0.0 && t.refine[0].net_s > 0.0);
+            assert!(t.refine[2..].iter().all(|r| r.total_s() == 0.0));
+            // Random refiner weights move the corners: an applied update changes the pose.
+            if x.refine_updates > 0 {
+                assert_ne!(x.pose, z.pose, "{kind:?}");
+                assert_ne!(x.corners_px, z.corners_px);
+            } else {
+                assert_eq!(x.pose, z.pose);
+            }
+        }
+    }
+}
+
+#[test]
+fn refinement_without_a_mesh_or_beyond_the_limit_is_an_error() {
+    let rgb = image();
+    let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
+    let old = Bb8::from_file(&fixture("valid_v1_0_no_mesh.safetensors")).unwrap();
+    assert!(!old.can_refine(7, RefineKind::Mask));
+    // Without refinement the old file works as before.
+    let plain = EstimateOptions {
+        known_boxes: Some(known_box()),
+        ..Default::default()
+    };
+    assert!(old.estimate(&img, &k(), &plain).is_ok());
+    let opts = EstimateOptions {
+        refine_iterations: 1,
+        ..plain.clone()
+    };
+    let err = old.estimate(&img, &k(), &opts).unwrap_err().to_string();
+    assert!(err.contains("no mesh for object 7"), "{err}");
+    let too_many = EstimateOptions {
+        refine_iterations: MAX_REFINE_ITERATIONS + 1,
+        ..plain
+    };
+    let err = bb8()
+        .estimate(&img, &k(), &too_many)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("at most"), "{err}");
+}
+
+/// The fixture box (20 × 40 × 10 mm) 400 mm in front of the camera, its
+/// −z face towards it, centred in a 16 px window: the mask channel must be
+/// +1 on the near face's projection and −1 around it, and the colour
+/// channels must show the mesh's colours on black.
+#[test]
+fn the_refiner_sees_the_mesh_rendered_at_the_pose() {
+    let net = bb8();
+    let k = k();
+    let pose = ObjToCam::new(Rotation3::identity(), Vector3::new(0.0, 0.0, 400.0));
+    let center = Point2::new(k.cx, k.cy);
+    // 80 image px across 16 window px: 5 image px per window px.
+    let window = Window::centered(&center, 80.0, 16).unwrap();
+    let win_rgb = vec![128u8; 16 * 16 * 3];
+    let x = net
+        .refiner_input(7, RefineKind::Mask, &win_rgb, &window, &k, &pose)
+        .unwrap();
+    assert_eq!(x.dims(), &[1, 4, 16, 16]);
+    let v = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let mask = &v[3 * 256..];
+    assert!(mask.iter().all(|&m| m == 1.0 || m == -1.0));
+    // Near face at z = 395 mm: 20 × 40 mm → 5.80 × 11.62 window px.
+    let (w_px, h_px) = (20.0 * k.fx / 395.0 / 5.0, 40.0 * k.fy / 395.0 / 5.0);
+    let inside = mask.iter().filter(|&&m| m > 0.0).count() as f64;
+    assert!(
+        (inside - w_px * h_px).abs() < 0.25 * w_px * h_px,
+        "{inside} vs {}",
+        w_px * h_px
+    );
+    // Symmetric about the window centre (7.5, 7.5) within a pixel.
+    let mean_u = (0..256)
+        .filter(|i| mask[*i] > 0.0)
+        .map(|i| (i % 16) as f64)
+        .sum::<f64>()
+        / inside;
+    let mean_v = (0..256)
+        .filter(|i| mask[*i] > 0.0)
+        .map(|i| (i / 16) as f64)
+        .sum::<f64>()
+        / inside;
+    assert!(
+        (mean_u - 7.5).abs() < 1.0 && (mean_v - 7.5).abs() < 1.0,
+        "{mean_u} {mean_v}"
+    );
+    // The window channels are the given pixels, normalised.
+    assert!(v[..3 * 256]
+        .iter()
+        .all(|&p| (p - (128.0 / 255.0 - 0.5) / 0.25).abs() < 1e-6));
+    let c = net
+        .refiner_input(7, RefineKind::Color, &win_rgb, &window, &k, &pose)
+        .unwrap();
+    assert_eq!(c.dims(), &[1, 6, 16, 16]);
+    let cv = c.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let black = -0.5 / 0.25;
+    for i in 0..256 {
+        let lit = (0..3).any(|ch| cv[(3 + ch) * 256 + i] != black);
+        assert_eq!(lit, mask[i] > 0.0, "pixel {i}");
+    }
+    // Refining from that pose runs through the public API too.
+    let rgb = image();
+    let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
+    let r = net
+        .refine(&img, &k, 7, &window, &pose, RefineKind::Mask, 1)
+        .unwrap();
+    assert_eq!(r.iterations, 1);
+    assert!(r.pose.is_finite());
 }

@@ -5,6 +5,7 @@
 
 use std::path::PathBuf;
 
+use bb8_candle::mesh::ObjectMesh;
 use bb8_candle::weights::{write_weights, StoreDtype, WeightsFile};
 use bb8_candle::Error;
 use candle_nn::VarMap;
@@ -25,6 +26,12 @@ fn valid_files_load_in_f32_and_f16() {
     let b = load("valid_f16.safetensors").unwrap();
     assert_eq!(a.meta, b.meta);
     assert_eq!(a.meta.objects[0].obj_id, 7);
+    assert_eq!(a.meta.version, bb8_candle::weights::FORMAT_VERSION);
+    // Meshes are stored at full precision whatever the nets' dtype.
+    assert_eq!(a.meshes(), b.meshes());
+    let m = &a.meshes()[&7];
+    assert_eq!((m.vertices_mm().len(), m.faces().len()), (8, 12));
+    assert_eq!(m.colors_rgb().map(<[_]>::len), Some(8));
     for (name, t) in a.tensors() {
         let u = &b.tensors()[name];
         let d = (t - u)
@@ -101,6 +108,51 @@ fn every_bad_file_gives_its_own_error() {
             |e| matches!(e, Error::NonFiniteWeights { name } if name == "fine.head.bias"),
             "nan",
         ),
+        (
+            "mesh_index_out_of_range.safetensors",
+            |e| matches!(e, Error::BadMesh { obj_id: 7, what } if what.contains("face 3 uses vertex 8")),
+            "mesh index",
+        ),
+        (
+            "mesh_nan_vertex.safetensors",
+            |e| matches!(e, Error::BadMesh { obj_id: 7, what } if what.contains("vertex 1 is not finite")),
+            "mesh nan",
+        ),
+        (
+            "mesh_empty.safetensors",
+            |e| matches!(e, Error::BadMesh { obj_id: 7, what } if what.contains("0 faces")),
+            "mesh empty",
+        ),
+        (
+            "mesh_wrong_dtype.safetensors",
+            |e| matches!(e, Error::BadMesh { obj_id: 7, what } if what.contains("`mesh.7.faces` has dtype F32")),
+            "mesh dtype",
+        ),
+        (
+            "mesh_bad_shape.safetensors",
+            |e| matches!(e, Error::BadShape { name, expected, got } if name == "mesh.7.colors" && expected == &[8, 3] && got == &[7, 3]),
+            "mesh shape",
+        ),
+        (
+            "mesh_missing_faces.safetensors",
+            |e| matches!(e, Error::MissingTensor { name } if name == "mesh.7.faces"),
+            "mesh missing part",
+        ),
+        (
+            "mesh_unknown_object.safetensors",
+            |e| matches!(e, Error::BadMesh { obj_id: 99, what } if what.contains("not in `bb8.objects`")),
+            "mesh of an unknown object",
+        ),
+        (
+            "mesh_unknown_part.safetensors",
+            |e| matches!(e, Error::ExtraTensor { name } if name == "mesh.7.normals"),
+            "mesh unknown part",
+        ),
+        (
+            "mesh_wrong_units.safetensors",
+            |e| matches!(e, Error::BadMesh { obj_id: 7, what } if what.contains("outside the object's box")),
+            "mesh units",
+        ),
     ];
     for (file, check, what) in cases {
         let err = load(file).expect_err(file);
@@ -130,10 +182,11 @@ fn round_trip_through_the_writer() {
     }
     let out =
         std::env::temp_dir().join(format!("bb8-weights-rt-{}.safetensors", std::process::id()));
-    write_weights(&out, &a.meta, &nets, StoreDtype::F32).unwrap();
+    write_weights(&out, &a.meta, &nets, a.meshes(), StoreDtype::F32).unwrap();
     let b = WeightsFile::read(&out).unwrap();
     std::fs::remove_file(&out).unwrap();
     assert_eq!(a.meta, b.meta);
+    assert_eq!(a.meshes(), b.meshes());
     for (name, t) in a.tensors() {
         let u = &b.tensors()[name];
         assert_eq!(
@@ -151,7 +204,55 @@ fn the_writer_refuses_a_set_that_does_not_match_its_metadata() {
         "bb8-weights-bad-{}.safetensors",
         std::process::id()
     ));
-    let err = write_weights(&out, &a.meta, &nets, StoreDtype::F32).unwrap_err();
+    let err = write_weights(&out, &a.meta, &nets, a.meshes(), StoreDtype::F32).unwrap_err();
     assert!(matches!(err, Error::MissingTensor { .. }), "{err}");
     assert!(!out.exists());
+}
+
+#[test]
+fn the_writer_refuses_a_mesh_of_an_unknown_object_or_outside_its_box() {
+    let a = load("valid.safetensors").unwrap();
+    let out = std::env::temp_dir().join(format!(
+        "bb8-weights-mesh-{}.safetensors",
+        std::process::id()
+    ));
+    let m = a.meshes()[&7].clone();
+    let unknown = [(8u32, m.clone())].into();
+    // The mesh check runs after the tensor check, so give it a complete set.
+    let full = nets_of(&a);
+    let err = write_weights(&out, &a.meta, &full, &unknown, StoreDtype::F32).unwrap_err();
+    assert!(matches!(err, Error::BadMesh { obj_id: 8, .. }), "{err}");
+    let big: Vec<[f32; 3]> = m.vertices_mm().iter().map(|v| v.map(|c| c * 3.0)).collect();
+    let big = ObjectMesh::new(7, big, m.faces().to_vec(), None).unwrap();
+    let err = write_weights(&out, &a.meta, &full, &[(7, big)].into(), StoreDtype::F32).unwrap_err();
+    assert!(
+        err.to_string().contains("outside the object's box"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn a_format_1_0_file_without_meshes_loads() {
+    let a = load("valid_v1_0_no_mesh.safetensors").unwrap();
+    assert_eq!(a.meta.version, "1.0");
+    assert!(a.meshes().is_empty());
+}
+
+fn nets_of(a: &WeightsFile) -> std::collections::BTreeMap<String, VarMap> {
+    let mut nets = std::collections::BTreeMap::new();
+    for key in a.meta.nets.keys() {
+        let vm = VarMap::new();
+        let prefix = format!("{key}.");
+        {
+            let mut data = vm.data().lock().unwrap();
+            for (n, t) in a.tensors() {
+                if let Some(s) = n.strip_prefix(&prefix) {
+                    data.insert(s.to_string(), candle_core::Var::from_tensor(t).unwrap());
+                }
+            }
+        }
+        nets.insert(key.clone(), vm);
+    }
+    nets
 }

@@ -92,6 +92,7 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<(), CliError> {
         let opts = EstimateOptions {
             objects: Some(objs.clone()),
             known_boxes: None,
+            ..EstimateOptions::default()
         };
         let est = net
             .estimate(&image, &k, &opts)

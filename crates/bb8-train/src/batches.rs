@@ -1,8 +1,12 @@
 //! Training batches for each net, drawn from the synthetic scene generator.
 //! Each batch is a pure function of `(seed, step)`.
 
+use std::collections::BTreeMap;
+
+use bb8_candle::mesh::ObjectMesh;
 use bb8_candle::pipeline::normalise;
 use bb8_candle::preprocess::rgb8_to_planes;
+use bb8_candle::refine::{corner_offsets, refiner_input_planes, RefineKind};
 use bb8_candle::weights::InputSpec;
 use bb8_core::nalgebra::Point2;
 use bb8_core::resample::{resample_rgb8, ResampleSpec};
@@ -111,7 +115,10 @@ pub fn classifier(
 
 /// Refiner batch (Eq. 5): window + rendering of a perturbed pose (mask: 4
 /// channels, colour: 6), target the corner offsets (normalised) from the
-/// perturbed to the true corners.
+/// perturbed to the true corners. The rendering is of the object's render
+/// mesh (`meshes`, the one written into the weights file) and goes through
+/// the pipeline's own input builder, so run time sees the same input.
+#[allow(clippy::too_many_arguments)]
 pub fn refiner(
     gen: &SceneGenerator,
     seed: u64,
@@ -120,8 +127,23 @@ pub fn refiner(
     oi: usize,
     color: bool,
     p: &Perturbation,
+    meshes: &BTreeMap<u32, ObjectMesh>,
     spec: &InputSpec,
 ) -> Result<Batch> {
+    let obj_id = gen
+        .objects()
+        .get(oi)
+        .map(|o| o.obj_id)
+        .ok_or_else(|| err("no such object"))?;
+    let mesh = meshes
+        .get(&obj_id)
+        .ok_or_else(|| err(format!("no render mesh for object {obj_id}")))?;
+    let kind = if color {
+        RefineKind::Color
+    } else {
+        RefineKind::Mask
+    };
+    let k = gen.config().k;
     let mut input = Vec::new();
     let mut target = Vec::with_capacity(batch * 16);
     let mut s_px = 0;
@@ -129,22 +151,20 @@ pub fn refiner(
         let idx = step * batch as u64 + b as u64;
         let r = retry(idx, |i| gen.refiner(seed, i, oi, p))?;
         s_px = r.base.window.size_px;
-        input.extend(rgb8_to_planes(&r.base.rgb, s_px, s_px, spec).map_err(err)?);
-        if color {
-            input.extend(rgb8_to_planes(&r.render_rgb, s_px, s_px, spec).map_err(err)?);
-        } else {
-            input.extend(bb8_candle::preprocess::mask_to_plane(&r.render_mask));
-        }
-        let t = corner_targets(&r.base);
-        for (i, c) in r.perturbed_corners_win.iter().enumerate() {
-            target.push(t[2 * i] - normalise(c.x, s_px));
-            target.push(t[2 * i + 1] - normalise(c.y, s_px));
-        }
+        let kw = r.base.window.intrinsics(&k).map_err(err)?;
+        input.extend(
+            refiner_input_planes(&r.base.rgb, mesh, &r.perturbed, &kw, s_px, kind, spec)
+                .map_err(err)?,
+        );
+        target.extend(corner_offsets(
+            &r.perturbed_corners_win,
+            &r.base.corners_win,
+            s_px,
+        ));
     }
-    let ch = if color { 6 } else { 4 };
     let dev = Device::Cpu;
     Ok(Batch {
-        input: Tensor::from_vec(input, (batch, ch, s_px, s_px), &dev)?,
+        input: Tensor::from_vec(input, (batch, kind.in_channels(), s_px, s_px), &dev)?,
         target: Tensor::from_vec(target, (batch, 16), &dev)?,
         weight: None,
     })

@@ -9,6 +9,7 @@ pub mod batches;
 pub mod checkpoint;
 pub mod init;
 pub mod losses;
+pub mod meshes;
 pub mod optim;
 pub mod recipe;
 pub mod trainer;

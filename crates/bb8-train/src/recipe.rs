@@ -180,6 +180,7 @@ pub fn train_all(
     let mut reports = BTreeMap::new();
     let mut val_proj5 = BTreeMap::new();
     let perturb = Perturbation::default();
+    let meshes = crate::meshes::render_meshes(gen)?;
     let keys: Vec<String> = meta.nets.keys().cloned().collect();
     for key in keys {
         let cfg = meta.nets[&key].clone();
@@ -266,7 +267,7 @@ pub fn train_all(
                 let oi = obj_index(k.rsplit('.').next().unwrap_or(""))?;
                 train_loop(
                     &vm,
-                    |s| batches::refiner(gen, seed, s, batch, oi, color, &perturb, &spec),
+                    |s| batches::refiner(gen, seed, s, batch, oi, color, &perturb, &meshes, &spec),
                     |b| corner_loss(&n.forward(&b.input)?, &b.target),
                     &loop_cfg,
                     ckpt.as_ref(),
@@ -293,7 +294,7 @@ pub fn train_all(
         "final_loss": reports.iter().map(|(k, r)| (k.clone(), json!(r.final_loss))).collect::<serde_json::Map<_, _>>(),
         "validation": {"synthetic_mean_corner_error_below_5px_gt_centre": val_proj5.iter().map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>()},
     });
-    write_weights(out, meta, &vms, StoreDtype::F16)
+    write_weights(out, meta, &vms, &meshes, StoreDtype::F16)
         .map_err(|e| candle_core::Error::msg(e.to_string()))?;
     Ok(TrainOutcome { reports, val_proj5 })
 }
