@@ -4,8 +4,8 @@
 #![warn(missing_docs)]
 
 pub mod error;
-pub mod mesh;
 pub mod json;
+pub mod mesh;
 pub mod nets;
 pub mod ops;
 pub mod pipeline;
