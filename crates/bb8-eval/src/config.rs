@@ -35,6 +35,14 @@ pub struct EvalConfig {
     /// that have a symmetry in `models_info.json` (for LM-O: 10 and 11, the
     /// toolkit's list).
     pub ad_symmetric_obj_ids: Option<Vec<u32>>,
+    /// Thresholds \[px\] of an extra 2D-projection recall curve (the
+    /// accuracy-vs-threshold plot of the BB8 paper's Fig. 6), reported in
+    /// [`crate::Report::curves`]; empty (the default): no curve.
+    pub curve_proj_thresholds_px: Vec<f64>,
+    /// Thresholds (fractions of the diameter) of an extra ADD(-S) recall
+    /// curve, reported in [`crate::Report::curves`]; empty (the default): no
+    /// curve.
+    pub curve_add_thresholds_diameter_fraction: Vec<f64>,
 }
 
 impl Default for EvalConfig {
@@ -50,6 +58,8 @@ impl Default for EvalConfig {
             report_toolkit_default_rete: true,
             max_sym_disc_step: BOP19_MAX_SYM_DISC_STEP,
             ad_symmetric_obj_ids: None,
+            curve_proj_thresholds_px: Vec::new(),
+            curve_add_thresholds_diameter_fraction: Vec::new(),
         }
     }
 }

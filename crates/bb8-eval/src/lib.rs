@@ -48,6 +48,6 @@ pub mod symmetry;
 
 pub use config::EvalConfig;
 pub use error::{EvalError, Result};
-pub use report::{MetricScores, Report};
+pub use report::{Curve, MetricScores, Report, ADD_CURVE_KEY, PROJ_CURVE_KEY};
 pub use scorer::{evaluate, evaluate_files};
 pub use symmetry::symmetry_transforms;

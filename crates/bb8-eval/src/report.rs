@@ -49,6 +49,23 @@ impl MetricScores {
     }
 }
 
+/// Key of the 2D-projection curve in [`Report::curves`].
+pub const PROJ_CURVE_KEY: &str = "2D-proj curve";
+/// Key of the ADD(-S) curve in [`Report::curves`].
+pub const ADD_CURVE_KEY: &str = "ADD(-S) curve";
+
+/// Recalls of one error at many thresholds (an accuracy-vs-threshold curve),
+/// matched at each threshold exactly as a metric is.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Curve {
+    /// The thresholds, in the error's unit (\[px\] for 2D projection, a
+    /// fraction of the diameter for ADD(-S)).
+    pub thresholds: Vec<f64>,
+    /// Pooled and per-object recalls at each threshold; `scores.key` is
+    /// [`PROJ_CURVE_KEY`] or [`ADD_CURVE_KEY`].
+    pub scores: MetricScores,
+}
+
 /// The result of an evaluation.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Report {
@@ -77,6 +94,9 @@ pub struct Report {
     /// Mean time per image \[s\] over the images of the results file; `None`
     /// when some time is missing (negative).
     pub mean_time_per_image_s: Option<f64>,
+    /// The curves asked for by `config.curve_*` (none by default); not part
+    /// of [`Report::to_json`], whose layout is the toolkit's.
+    pub curves: Vec<Curve>,
     /// The settings used.
     pub config: EvalConfig,
 }
@@ -85,6 +105,11 @@ impl Report {
     /// The metric with report key `key`.
     pub fn metric(&self, key: &str) -> Option<&MetricScores> {
         self.metrics.iter().find(|m| m.key == key)
+    }
+
+    /// The curve with key `key` ([`PROJ_CURVE_KEY`], [`ADD_CURVE_KEY`]).
+    pub fn curve(&self, key: &str) -> Option<&Curve> {
+        self.curves.iter().find(|c| c.scores.key == key)
     }
 
     /// The report as JSON, in `expected.json`'s layout. A missing mean time

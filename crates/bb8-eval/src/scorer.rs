@@ -24,7 +24,7 @@ use bb8_data::{BopDataset, BopEstimate, DataError};
 
 use crate::matching::{match_greedy, valid_instances, Candidates, ErrorVec};
 use crate::pose_errors::{pair_errors, EvalModel, PairErrors};
-use crate::report::{MetricScores, Report};
+use crate::report::{Curve, MetricScores, Report, ADD_CURVE_KEY, PROJ_CURVE_KEY};
 use crate::{symmetry_transforms, EvalConfig, EvalError, Result};
 
 /// Which error a metric thresholds.
@@ -45,8 +45,12 @@ struct MetricDef {
     thresholds: Vec<ErrorVec>,
 }
 
+/// One-element thresholds (the second element is unused).
+fn single(v: &[f64]) -> Vec<ErrorVec> {
+    v.iter().map(|&t| [t, f64::INFINITY]).collect()
+}
+
 fn metric_defs(c: &EvalConfig) -> Vec<MetricDef> {
-    let single = |v: &[f64]| v.iter().map(|&t| [t, f64::INFINITY]).collect::<Vec<_>>();
     let mut defs = vec![
         MetricDef {
             key: "AR_MSSD".into(),
@@ -365,6 +369,27 @@ pub fn evaluate(
         })
     });
 
+    let curves: Vec<Curve> = [
+        (PROJ_CURVE_KEY, Kind::Proj, &config.curve_proj_thresholds_px),
+        (
+            ADD_CURVE_KEY,
+            Kind::Ad,
+            &config.curve_add_thresholds_diameter_fraction,
+        ),
+    ]
+    .into_iter()
+    .filter(|(_, _, th)| !th.is_empty())
+    .map(|(key, kind, th)| Curve {
+        thresholds: th.clone(),
+        scores: score(&MetricDef {
+            key: key.into(),
+            kind,
+            n_elems: 1,
+            thresholds: single(th),
+        }),
+    })
+    .collect();
+
     let im_ids: BTreeSet<u32> = targets.iter().map(|t| t.im_id).collect();
     Ok(Report {
         results_name: None,
@@ -379,6 +404,7 @@ pub fn evaluate(
         metrics,
         toolkit_default_rete,
         mean_time_per_image_s: mean_time_per_image_s(estimates),
+        curves,
         config: config.clone(),
     })
 }
