@@ -1,6 +1,12 @@
 //! `bb8 eval`: runs the pipeline of a weights set on every target image of a
 //! BOP split, writes a BOP19 results CSV, and scores it with the same code
 //! as `bb8 score` (so `bb8 score` on the written CSV prints the same table).
+//!
+//! Beyond that table it prints the pipeline's time per object and stage and
+//! why AR_VSD is missing, and on request writes the whole report as JSON
+//! (`--report`) and the accuracy-vs-threshold plot of the paper's Fig. 6
+//! (`--plot`). Every output is checked before the (slow) run and written to
+//! a temporary file that is renamed when complete.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::Write;
@@ -10,16 +16,24 @@ use std::time::Instant;
 use bb8_candle::{Bb8, EstimateOptions, ImageRgb8};
 use bb8_core::Intrinsics;
 use bb8_data::{BopDataset, BopEstimate};
+use bb8_eval::EvalConfig;
 use clap::Args;
 
 use crate::error::CliError;
+use crate::eval_report::{self, ObjectTimes, RunInfo, VSD_NOTE};
+use crate::fig6;
+use crate::overlay;
 use crate::score::{self, ScoreArgs};
 
 /// Options of `bb8 eval`.
 #[derive(Debug, Args)]
-#[command(
-    after_help = "Example:\n  bb8 eval --dataset testdata/lmo --weights ape.safetensors --out results_lmo-test.csv"
-)]
+#[command(after_help = "\
+Example:
+  bb8 eval --dataset testdata/lmo --weights ape.safetensors --out results_lmo-test.csv \\
+           --report report.json --plot fig6.png --overlays 3,61,102 --overlay-dir overlays
+
+The printed table is bb8 score's for the written CSV. AR_VSD (the third BOP19 metric) needs
+the split's depth images and is not computed.")]
 pub struct EvalArgs {
     /// BOP dataset folder (camera.json, models_eval/, test_targets_bop19.json, the split with rgb/)
     #[arg(long, value_name = "DIR")]
@@ -33,13 +47,37 @@ pub struct EvalArgs {
     /// Split folder
     #[arg(long, value_name = "NAME", default_value = "test")]
     split: String,
-    /// Also write the score report as JSON
+    /// Also write the scorer's report as JSON (bop_toolkit eval_bop.py --json layout, as bb8 score --json)
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// Also write bb8 eval's report as JSON: every metric pooled and per object, times, Fig. 6 curves
+    #[arg(long, value_name = "FILE")]
+    report: Option<PathBuf>,
+    /// Also plot accuracy against the 2D-projection and ADD(-S) thresholds (the paper's Fig. 6) as a PNG
+    #[arg(long, value_name = "PNG")]
+    plot: Option<PathBuf>,
+    /// Image ids to draw overlays of (ground truth green, estimates blue), comma-separated
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "IDS",
+        requires = "overlay_dir"
+    )]
+    overlays: Vec<u32>,
+    /// Folder for the overlays (created if missing): `overlay_<scene>_<image>.png`
+    #[arg(long, value_name = "DIR", requires = "overlays")]
+    overlay_dir: Option<PathBuf>,
 }
 
 /// Runs `bb8 eval`.
 pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<(), CliError> {
+    score::check_output_file(&args.out, "the results CSV")?;
+    if let Some(p) = &args.report {
+        score::check_output_file(p, "the report")?;
+    }
+    if let Some(p) = &args.plot {
+        score::check_output_file(p, "the plot")?;
+    }
     let net = Bb8::from_file(&args.weights)
         .map_err(|e| CliError::input(format!("{}: {e}", args.weights.display())))?;
     let ds = BopDataset::open(&args.dataset, &args.split)?;
@@ -62,9 +100,127 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<(), CliError> {
             args.weights.display()
         )));
     }
+    let wanted_overlays = overlay_images(args, &per_image)?;
+    let run = estimate_all(&net, &ds, &per_image, &wanted_overlays)?;
+    let (estimates, times) = (run.estimates, run.times);
+    bb8_data::write_results(&args.out, &estimates)?;
+
+    let score_args = ScoreArgs {
+        dataset: args.dataset.clone(),
+        results: args.out.clone(),
+        split: args.split.clone(),
+        json: args.json.clone(),
+    };
+    let config = EvalConfig {
+        curve_proj_thresholds_px: eval_report::proj_curve_thresholds_px(),
+        curve_add_thresholds_diameter_fraction: eval_report::add_curve_thresholds(),
+        ..EvalConfig::default()
+    };
+    let (report, read_back) = score::evaluate(&score_args, config)?;
+
+    let mut text = format!(
+        "{} estimates for {} images written to {}\n\n",
+        estimates.len(),
+        per_image.len(),
+        args.out.display()
+    );
+    text.push_str(&score::render(&report, &score_args, &read_back));
+    text.push_str(&format!("{VSD_NOTE}\n\n"));
+    text.push_str("pipeline time per estimate (shared stages counted in full):\n");
+    text.push_str(&eval_report::timing_table(&times));
+    if let Some(p) = &args.json {
+        text.push_str(&format!("scorer report written to {}\n", p.display()));
+    }
+    if let Some(p) = &args.report {
+        let run = RunInfo {
+            command: std::env::args().collect::<Vec<_>>().join(" "),
+            weights: args.weights.display().to_string(),
+            dataset: args.dataset.display().to_string(),
+            split: args.split.clone(),
+            results_csv: args.out.display().to_string(),
+            images: per_image.len(),
+        };
+        let json = eval_report::report_json(&report, &times, &run);
+        score::write_file_atomically(p, format!("{json:#}\n").as_bytes(), "writing the report")?;
+        text.push_str(&format!("report written to {}\n", p.display()));
+    }
+    if let Some(p) = &args.plot {
+        let png = fig6::render_png(&report, &net.object_ids())?;
+        score::write_file_atomically(p, &png, "writing the plot")?;
+        text.push_str(&format!("Fig. 6 plot written to {}\n", p.display()));
+    }
+    if let Some(dir) = &args.overlay_dir {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| CliError::io(dir, "creating the overlay folder", e))?;
+        for ((scene_id, im_id), png) in &run.overlays {
+            let path = dir.join(overlay::file_name(*scene_id, *im_id));
+            score::write_file_atomically(&path, png, "writing an overlay")?;
+            text.push_str(&format!("overlay written to {}\n", path.display()));
+        }
+    }
+    out.write_all(text.as_bytes())
+        .and_then(|()| out.flush())
+        .map_err(|e| CliError::io("<stdout>", "writing the report", e))
+}
+
+/// The (scene, image) keys of `--overlays`: every target image with one of
+/// the ids; an id that is no target image of the weights' objects is an
+/// error (before the run).
+fn overlay_images(
+    args: &EvalArgs,
+    per_image: &BTreeMap<(u32, u32), Vec<u32>>,
+) -> Result<BTreeSet<(u32, u32)>, CliError> {
+    let mut keys = BTreeSet::new();
+    for id in &args.overlays {
+        let found: Vec<(u32, u32)> = per_image
+            .keys()
+            .filter(|(_, im)| im == id)
+            .copied()
+            .collect();
+        if found.is_empty() {
+            return Err(CliError::input(format!(
+                "--overlays: image {id} is not a target image (of the weights' objects) of {} split {}",
+                args.dataset.display(),
+                args.split
+            )));
+        }
+        keys.extend(found);
+    }
+    if let Some(dir) = &args.overlay_dir {
+        if dir.exists() && !dir.is_dir() {
+            return Err(CliError::input(format!(
+                "{}: --overlay-dir is a file, not a folder",
+                dir.display()
+            )));
+        }
+    }
+    Ok(keys)
+}
+
+/// What the pipeline produced on the target images.
+struct RunOutput {
+    /// One per pose found; one time per image (the wall time of the image).
+    estimates: Vec<BopEstimate>,
+    /// Stage times per object.
+    times: BTreeMap<u32, ObjectTimes>,
+    /// The requested overlays, PNG-encoded, by (scene, image).
+    overlays: BTreeMap<(u32, u32), Vec<u8>>,
+}
+
+/// Runs the pipeline on every image of `per_image` for its objects, and
+/// draws the overlays of the images in `overlays`.
+fn estimate_all(
+    net: &Bb8,
+    ds: &BopDataset,
+    per_image: &BTreeMap<(u32, u32), Vec<u32>>,
+    overlays: &BTreeSet<(u32, u32)>,
+) -> Result<RunOutput, CliError> {
+    let overlay_objects = overlay::objects_of(net)?;
+    let mut drawn = BTreeMap::new();
     let mut scenes = BTreeMap::new();
     let mut estimates = Vec::new();
-    for (&(scene_id, im_id), objs) in &per_image {
+    let mut times: BTreeMap<u32, ObjectTimes> = BTreeMap::new();
+    for (&(scene_id, im_id), objs) in per_image {
         if let std::collections::btree_map::Entry::Vacant(e) = scenes.entry(scene_id) {
             e.insert(ds.scene(scene_id)?);
         }
@@ -98,7 +254,27 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<(), CliError> {
             .estimate(&image, &k, &opts)
             .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?;
         let time_s = t0.elapsed().as_secs_f64();
+        for obj in objs {
+            times.entry(*obj).or_default().images += 1;
+        }
+        if overlays.contains(&(scene_id, im_id)) {
+            let mut canvas = img.clone();
+            let gts: Vec<_> = scene
+                .gt
+                .get(&im_id)
+                .map(|g| {
+                    g.iter()
+                        .filter(|g| objs.contains(&g.obj_id))
+                        .cloned()
+                        .collect()
+                })
+                .unwrap_or_default();
+            let poses: Vec<_> = est.iter().map(|e| (e.obj_id, e.pose)).collect();
+            overlay::draw(&mut canvas, &k, &gts, &poses, &overlay_objects)?;
+            drawn.insert((scene_id, im_id), overlay::encode_png(&canvas, &path)?);
+        }
         for e in est {
+            times.entry(e.obj_id).or_default().add(&e.timings);
             let t = e.pose.cam_t_obj;
             estimates.push(BopEstimate {
                 scene_id,
@@ -111,22 +287,9 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<(), CliError> {
             });
         }
     }
-    bb8_data::write_results(&args.out, &estimates)?;
-    writeln!(
-        out,
-        "{} estimates for {} images written to {}\n",
-        estimates.len(),
-        per_image.len(),
-        args.out.display()
-    )
-    .map_err(|e| CliError::io("<stdout>", "writing the summary", e))?;
-    score::run(
-        &ScoreArgs {
-            dataset: args.dataset.clone(),
-            results: args.out.clone(),
-            split: args.split.clone(),
-            json: args.json.clone(),
-        },
-        out,
-    )
+    Ok(RunOutput {
+        estimates,
+        times,
+        overlays: drawn,
+    })
 }

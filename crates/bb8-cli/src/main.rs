@@ -12,6 +12,9 @@
 mod assets;
 mod error;
 mod eval;
+mod eval_report;
+mod fig6;
+mod overlay;
 mod predict;
 mod score;
 mod synth;

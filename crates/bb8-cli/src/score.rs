@@ -68,12 +68,30 @@ pub struct ScoreArgs {
 
 /// Runs `bb8 score`, printing the table to `out`.
 pub fn run(args: &ScoreArgs, out: &mut dyn Write) -> Result<(), CliError> {
+    let (report, estimates) = evaluate(args, EvalConfig::default())?;
+    let mut text = render(&report, args, &estimates);
+    if let Some(json_path) = &args.json {
+        text.push_str(&format!("report written to {}\n", json_path.display()));
+    }
+    out.write_all(text.as_bytes())
+        .and_then(|()| out.flush())
+        .map_err(|e| CliError::io(STDOUT_NAME, "writing the report", e))
+}
+
+/// Scores `args.results` with `config` (its split replaced by `args.split`)
+/// after the input checks, writes `--json` when asked, and returns the
+/// report with the estimates read. `bb8 eval` scores its CSV through this
+/// function, so both commands print the same numbers.
+pub fn evaluate(
+    args: &ScoreArgs,
+    config: EvalConfig,
+) -> Result<(Report, Vec<BopEstimate>), CliError> {
     if let Some(json_path) = &args.json {
         check_output_path(json_path)?;
     }
     let config = EvalConfig {
         split: args.split.clone(),
-        ..EvalConfig::default()
+        ..config
     };
     check_dataset_folders(&args.dataset, &args.split)?;
     let dataset = BopDataset::open(&args.dataset, &args.split)?;
@@ -106,13 +124,7 @@ pub fn run(args: &ScoreArgs, out: &mut dyn Write) -> Result<(), CliError> {
     if let Some(json_path) = &args.json {
         write_atomically(json_path, format!("{:#}\n", report.to_json()).as_bytes())?;
     }
-    let mut text = render(&report, args, &estimates);
-    if let Some(json_path) = &args.json {
-        text.push_str(&format!("report written to {}\n", json_path.display()));
-    }
-    out.write_all(text.as_bytes())
-        .and_then(|()| out.flush())
-        .map_err(|e| CliError::io(STDOUT_NAME, "writing the report", e))
+    Ok((report, estimates))
 }
 
 /// Prints `warning: <what>` on stderr.
@@ -124,9 +136,15 @@ fn warn(what: &str) {
 /// Fails early, before the (slow) scoring, when `path` cannot be written:
 /// its folder is missing or it is a folder itself.
 fn check_output_path(path: &Path) -> Result<(), CliError> {
+    check_output_file(path, "the JSON report")
+}
+
+/// Fails early when `path` cannot take the output `what` (e.g. "the plot"):
+/// its folder is missing or it is a folder itself.
+pub fn check_output_file(path: &Path, what: &str) -> Result<(), CliError> {
     if path.is_dir() {
         return Err(CliError::input(format!(
-            "{}: is a folder, not a file to write the JSON report to",
+            "{}: is a folder, not a file to write {what} to",
             path.display()
         )));
     }
@@ -161,7 +179,7 @@ fn check_dataset_folders(root: &Path, split: &str) -> Result<(), CliError> {
 }
 
 /// The folder a file path lies in (`.` for a bare file name).
-fn parent_dir(path: &Path) -> &Path {
+pub fn parent_dir(path: &Path) -> &Path {
     match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p,
         _ => Path::new("."),
@@ -216,7 +234,7 @@ fn recall_cell(v: f64) -> String {
 }
 
 /// The printed report: a summary, the table and the mean time per image.
-fn render(report: &Report, args: &ScoreArgs, estimates: &[BopEstimate]) -> String {
+pub fn render(report: &Report, args: &ScoreArgs, estimates: &[BopEstimate]) -> String {
     let images: BTreeSet<(u32, u32)> = estimates.iter().map(|e| (e.scene_id, e.im_id)).collect();
     let mut text = String::new();
     text.push_str(&format!(
@@ -301,9 +319,19 @@ fn count(map: &BTreeMap<u32, usize>, obj: u32) -> String {
     map.get(&obj).copied().unwrap_or(0).to_string()
 }
 
+/// Writes the JSON report atomically (see [`write_file_atomically`]).
+fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), CliError> {
+    write_file_atomically(path, bytes, "writing the JSON report")
+}
+
 /// Writes `bytes` to a temporary file beside `path`, then renames it over
 /// `path`; on failure the temporary file is removed and `path` untouched.
-fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), CliError> {
+/// `doing` names the output in the error (`"writing the plot"`).
+pub fn write_file_atomically(
+    path: &Path,
+    bytes: &[u8],
+    doing: &'static str,
+) -> Result<(), CliError> {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -311,10 +339,8 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), CliError> {
     let tmp = parent_dir(path).join(format!(".{name}.{}.tmp", std::process::id()));
     let written = fs::File::create(&tmp)
         .and_then(|mut f| f.write_all(bytes).and_then(|()| f.sync_all()))
-        .map_err(|e| CliError::io(&tmp, "writing the JSON report", e))
-        .and_then(|()| {
-            fs::rename(&tmp, path).map_err(|e| CliError::io(path, "writing the JSON report", e))
-        });
+        .map_err(|e| CliError::io(&tmp, doing, e))
+        .and_then(|()| fs::rename(&tmp, path).map_err(|e| CliError::io(path, doing, e)));
     if written.is_err() {
         let _ = fs::remove_file(&tmp);
     }
