@@ -19,6 +19,7 @@ mod predict;
 mod score;
 mod synth;
 mod table;
+mod table1;
 mod train;
 
 use std::io::Write;
@@ -64,6 +65,8 @@ enum Command {
     Score(score::ScoreArgs),
     /// Render a synthetic training set from object meshes, in BOP layout, with a contact sheet
     Synth(synth::SynthArgs),
+    /// The paper's Table 1 on held-out synthetic frames: Direct vs BB, and the symmetry ablation
+    Table1(table1::Table1Args),
     /// Train every net for some objects from their meshes, on synthetic renders; writes a weights file
     Train(train::TrainArgs),
 }
@@ -75,6 +78,7 @@ fn dispatch(command: &Command, out: &mut dyn Write) -> Result<(), CliError> {
         Command::Predict(args) => predict::run(args, out),
         Command::Score(args) => score::run(args, out),
         Command::Synth(args) => synth::run(args, out),
+        Command::Table1(args) => table1::run(args, out),
         Command::Train(args) => train::run(args, out),
     }
 }
@@ -191,7 +195,7 @@ mod tests {
         assert_eq!(e, Some(ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand));
         assert_eq!(
             missing_command_message(),
-            "no command given (commands: eval, predict, score, synth, train); try 'bb8 --help'"
+            "no command given (commands: eval, predict, score, synth, table1, train); try 'bb8 --help'"
         );
     }
 

@@ -7,6 +7,8 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use bb8_candle::nets::{SegNetConfig, WindowNetConfig};
+use bb8_candle::weights::NetConfig;
+use bb8_core::Symmetry;
 use bb8_data::bop::read_models_info;
 use bb8_data::synth::{
     default_occluders, load_bop_objects, BackgroundBank, SceneConfig, SceneGenerator, WindowRule,
@@ -47,6 +49,13 @@ pub struct TrainArgs {
     /// Steps of each refiner (0: no refiners)
     #[arg(long, default_value_t = 0)]
     refiner_steps: u64,
+    /// Steps of the 'Direct' pose head, the baseline of the paper's Table 1 (0: no Direct head)
+    #[arg(long, default_value_t = 0)]
+    direct_steps: u64,
+    /// Train symmetric objects as if they were not symmetric (full pose range, no range
+    /// classifier, no mirroring): the ablation of the paper's Section 3.3
+    #[arg(long)]
+    no_symmetry_handling: bool,
     /// Batch size
     #[arg(long, default_value_t = 16)]
     batch: usize,
@@ -86,7 +95,14 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
     }
     let assets = assets_dir();
     let models = models_dir(args.models.as_deref())?;
-    let objects = load_bop_objects(&models, Some(&args.objects))?;
+    let mut objects = load_bop_objects(&models, Some(&args.objects))?;
+    if args.no_symmetry_handling {
+        // The generator then neither reduces nor mirrors poses, and the
+        // metadata gets no classifier (symmetry handling "none").
+        for o in &mut objects {
+            o.symmetry = Symmetry::None;
+        }
+    }
     let infos = read_models_info(models.join("models_info.json"))?;
     let discrete: BTreeMap<u32, Vec<[f64; 16]>> = infos
         .iter()
@@ -108,6 +124,13 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
         corners,
         args.refiner_steps > 0,
     );
+    if args.direct_steps > 0 {
+        let direct = WindowNetConfig {
+            input_px: args.window_px,
+            ..WindowNetConfig::direct_tiny(n)
+        };
+        meta.nets.insert("direct".into(), NetConfig::Window(direct));
+    }
     let plan = TrainPlan {
         steps: NetSteps {
             coarse: args.seg_steps,
@@ -115,6 +138,7 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
             corners: args.corner_steps,
             classifier: args.classifier_steps,
             refiner: args.refiner_steps,
+            direct: args.direct_steps,
         },
         batch: args.batch,
         lr: args.lr,

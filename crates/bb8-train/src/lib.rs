@@ -7,6 +7,7 @@
 
 pub mod batches;
 pub mod checkpoint;
+pub mod direct;
 pub mod init;
 pub mod losses;
 pub mod meshes;

@@ -63,6 +63,8 @@ pub struct NetSteps {
     pub classifier: u64,
     /// Refiner (per object and rendering kind).
     pub refiner: u64,
+    /// The 'Direct' head (Table 1 baseline), when the set has a `direct` net.
+    pub direct: u64,
 }
 
 /// What training produced.
@@ -191,6 +193,7 @@ pub fn train_all(
             "coarse" => plan.steps.coarse,
             "fine" => plan.steps.fine,
             "corners" => plan.steps.corners,
+            "direct" => plan.steps.direct,
             k if k.starts_with("classifier.") => plan.steps.classifier,
             _ => plan.steps.refiner,
         };
@@ -247,6 +250,14 @@ pub fn train_all(
                 &vm,
                 |s| batches::corners(gen, seed, s, batch, &spec),
                 |b| weighted_corner_loss(&n.forward(&b.input)?, b),
+                &loop_cfg,
+                ckpt.as_ref(),
+                &run_id,
+            )?,
+            (AnyNet::Window(n), "direct") => train_loop(
+                &vm,
+                |s| crate::direct::batch(gen, seed, s, batch, &spec),
+                |b| crate::direct::direct_loss_weighted(&n.forward(&b.input)?, b),
                 &loop_cfg,
                 ckpt.as_ref(),
                 &run_id,

@@ -41,6 +41,7 @@ fn every_net_trains_and_the_file_loads() {
             corners: 3,
             classifier: 2,
             refiner: 2,
+            direct: 0,
         },
         batch: 2,
         lr: 1e-3,
