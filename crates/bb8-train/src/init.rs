@@ -18,7 +18,8 @@ fn name_stream(name: &str) -> u64 {
 
 /// Re-initialises every variable of `vars`: tensors of rank ≥ 2 (conv and
 /// linear weights) Kaiming-normal with `std = √(2 / fan_in)` (He et al. 2015,
-/// for ReLU nets), rank-1 tensors (biases) to zero.
+/// for ReLU nets), rank-1 tensors (biases) to zero, except the scale and
+/// running variance of batch norms (`*.bn.weight`, `*.bn.running_var`), to one.
 pub fn kaiming_init(vars: &VarMap, seed: u64) -> Result<()> {
     let data = vars
         .data()
@@ -32,6 +33,8 @@ pub fn kaiming_init(vars: &VarMap, seed: u64) -> Result<()> {
             let std = (2.0 / fan_in.max(1) as f64).sqrt();
             let mut rng = Pcg32::new(seed, name_stream(name));
             (0..n).map(|_| (std * rng.normal()) as f32).collect()
+        } else if name.ends_with(".bn.weight") || name.ends_with(".bn.running_var") {
+            vec![1.0; n]
         } else {
             vec![0.0; n]
         };

@@ -14,12 +14,26 @@ pub fn corner_loss(pred: &Tensor, target: &Tensor) -> Result<Tensor> {
     (pred - target)?.sqr()?.sum_all()? / corners as f64
 }
 
+/// Weight of a cell the object covers, relative to an empty one, in
+/// [`seg_loss`]. An LM-O object covers about 1–3 % of a frame's cells; with
+/// equal weights the nets learn to answer "empty" everywhere first and
+/// detect nothing for a long time.
+pub const SEG_POSITIVE_WEIGHT: f64 = 8.0;
+
 /// Eq. 1 (and Eq. 3's training): the squared difference between the net's
 /// mask output (sigmoid of the logits) and the true mask `s` ∈ [0, 1]
-/// (the fraction of each cell that the object covers), averaged over cells.
+/// (the fraction of each cell that the object covers), averaged over cells,
+/// with cells the object touches weighted by [`SEG_POSITIVE_WEIGHT`].
 pub fn seg_loss(logits: &Tensor, s: &Tensor) -> Result<Tensor> {
     let p = candle_nn::ops::sigmoid(logits)?;
-    (p - s)?.sqr()?.mean_all()
+    let w = s
+        .gt(0.0)?
+        .to_dtype(s.dtype())?
+        .affine(SEG_POSITIVE_WEIGHT - 1.0, 1.0)?;
+    ((p - s)?.sqr()? * &w)?.sum_all()?
+        / w.sum_all()?
+            .to_dtype(candle_core::DType::F64)?
+            .to_scalar::<f64>()?
 }
 
 /// Numerically stable binary cross-entropy on logits, averaged:
@@ -89,6 +103,23 @@ mod tests {
         let x = Tensor::new(&[50.0f64, -50.0], &dev).unwrap();
         let s = Tensor::new(&[1.0f64, 0.0], &dev).unwrap();
         assert!(scalar(&seg_loss(&x, &s).unwrap()) < 1e-20);
+    }
+
+    #[test]
+    fn seg_loss_weights_covered_cells() {
+        let dev = Device::Cpu;
+        // Logit 0 (p = 0.5) on a covered and an empty cell: each is 0.25 off
+        // squared; the covered one counts SEG_POSITIVE_WEIGHT times.
+        let x = Tensor::new(&[0.0f64, 0.0], &dev).unwrap();
+        let s = Tensor::new(&[1.0f64, 0.0], &dev).unwrap();
+        let w = SEG_POSITIVE_WEIGHT;
+        let expected = (w * 0.25 + 0.25) / (w + 1.0);
+        assert!((scalar(&seg_loss(&x, &s).unwrap()) - expected).abs() < 1e-12);
+        // Being wrong on the covered cell costs more than on the empty one.
+        let miss = scalar(&seg_loss(&Tensor::new(&[-5.0f64, -5.0], &dev).unwrap(), &s).unwrap());
+        let false_alarm =
+            scalar(&seg_loss(&Tensor::new(&[5.0f64, 5.0], &dev).unwrap(), &s).unwrap());
+        assert!(miss > 5.0 * false_alarm, "{miss} vs {false_alarm}");
     }
 
     #[test]

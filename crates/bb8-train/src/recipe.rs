@@ -4,12 +4,13 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use bb8_candle::nets::{SegNetConfig, WindowNet, WindowNetConfig};
+use bb8_candle::nets::{fold_batch_norms, SegNetConfig, WindowNet, WindowNetConfig};
 use bb8_candle::pipeline::denormalise;
 use bb8_candle::preprocess::rgb8_to_planes;
 use bb8_candle::weights::{
-    build_net, write_weights, AnyNet, InputSpec, MirrorPlaneSpec, NetConfig, ObjectInfo,
-    StoreDtype, SymmetryHandling, Thresholds, WeightsMeta, WindowRuleSpec, FORMAT_VERSION,
+    build_net_for_training, write_weights, AnyNet, InputSpec, MirrorPlaneSpec, NetConfig,
+    ObjectInfo, StoreDtype, SymmetryHandling, Thresholds, WeightsMeta, WindowRuleSpec,
+    FORMAT_VERSION,
 };
 use bb8_core::mirror::MirrorPlane;
 use bb8_core::Symmetry;
@@ -187,7 +188,8 @@ pub fn train_all(
     for key in keys {
         let cfg = meta.nets[&key].clone();
         let vm = VarMap::new();
-        let net = build_net(&vm, &cfg).map_err(|e| candle_core::Error::msg(e.to_string()))?;
+        let net = build_net_for_training(&vm, &cfg)
+            .map_err(|e| candle_core::Error::msg(e.to_string()))?;
         kaiming_init(&vm, plan.seed ^ hash(&key))?;
         let steps = match key.as_str() {
             "coarse" => plan.steps.coarse,
@@ -233,7 +235,7 @@ pub fn train_all(
             (AnyNet::Seg(n), "coarse") => train_loop(
                 &vm,
                 |s| batches::segmentation(gen, seed, s, batch, 16, None, &spec),
-                |b| seg_loss(&n.forward(&b.input)?, &b.target),
+                |b| seg_loss(&n.forward_t(&b.input, true)?, &b.target),
                 &loop_cfg,
                 ckpt.as_ref(),
                 &run_id,
@@ -241,7 +243,7 @@ pub fn train_all(
             (AnyNet::Seg(n), "fine") => train_loop(
                 &vm,
                 |s| batches::segmentation(gen, seed, s, batch, 8, Some(FINE_CROP_PX), &spec),
-                |b| seg_loss(&n.forward(&b.input)?, &b.target),
+                |b| seg_loss(&n.forward_t(&b.input, true)?, &b.target),
                 &loop_cfg,
                 ckpt.as_ref(),
                 &run_id,
@@ -249,7 +251,7 @@ pub fn train_all(
             (AnyNet::Window(n), "corners") => train_loop(
                 &vm,
                 |s| batches::corners(gen, seed, s, batch, &spec),
-                |b| weighted_corner_loss(&n.forward(&b.input)?, b),
+                |b| weighted_corner_loss(&n.forward_t(&b.input, true)?, b),
                 &loop_cfg,
                 ckpt.as_ref(),
                 &run_id,
@@ -257,7 +259,7 @@ pub fn train_all(
             (AnyNet::Window(n), "direct") => train_loop(
                 &vm,
                 |s| crate::direct::batch(gen, seed, s, batch, &spec),
-                |b| crate::direct::direct_loss_weighted(&n.forward(&b.input)?, b),
+                |b| crate::direct::direct_loss_weighted(&n.forward_t(&b.input, true)?, b),
                 &loop_cfg,
                 ckpt.as_ref(),
                 &run_id,
@@ -267,7 +269,7 @@ pub fn train_all(
                 train_loop(
                     &vm,
                     |s| batches::classifier(gen, seed, s, batch, oi, &spec),
-                    |b| range_cross_entropy(&n.forward(&b.input)?, &b.target),
+                    |b| range_cross_entropy(&n.forward_t(&b.input, true)?, &b.target),
                     &loop_cfg,
                     ckpt.as_ref(),
                     &run_id,
@@ -279,7 +281,7 @@ pub fn train_all(
                 train_loop(
                     &vm,
                     |s| batches::refiner(gen, seed, s, batch, oi, color, &perturb, &meshes, &spec),
-                    |b| corner_loss(&n.forward(&b.input)?, &b.target),
+                    |b| corner_loss(&n.forward_t(&b.input, true)?, &b.target),
                     &loop_cfg,
                     ckpt.as_ref(),
                     &run_id,
@@ -305,7 +307,12 @@ pub fn train_all(
         "final_loss": reports.iter().map(|(k, r)| (k.clone(), json!(r.final_loss))).collect::<serde_json::Map<_, _>>(),
         "validation": {"synthetic_mean_corner_error_below_5px_gt_centre": val_proj5.iter().map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>()},
     });
-    write_weights(out, meta, &vms, &meshes, StoreDtype::F16)
+    // The shipped nets are the plain trunks: fold the training-time norms away.
+    let folded = vms
+        .iter()
+        .map(|(k, vm)| Ok((k.clone(), fold_batch_norms(vm)?)))
+        .collect::<Result<BTreeMap<_, _>>>()?;
+    write_weights(out, meta, &folded, &meshes, StoreDtype::F16)
         .map_err(|e| candle_core::Error::msg(e.to_string()))?;
     Ok(TrainOutcome { reports, val_proj5 })
 }

@@ -115,8 +115,18 @@ pub struct SegNet {
 impl SegNet {
     /// Loads (or creates) the net under `vb`.
     pub fn load(vb: VarBuilder<'_>, cfg: &SegNetConfig) -> Result<Self> {
+        Self::build(vb, cfg, false)
+    }
+
+    /// Creates the net with training-time batch norms in its trunk (see
+    /// [`Trunk::load_for_training`]).
+    pub fn load_for_training(vb: VarBuilder<'_>, cfg: &SegNetConfig) -> Result<Self> {
+        Self::build(vb, cfg, true)
+    }
+
+    fn build(vb: VarBuilder<'_>, cfg: &SegNetConfig, norm: bool) -> Result<Self> {
         cfg.validate().map_err(candle_core::Error::msg)?;
-        let trunk = Trunk::load(vb.pp("trunk"), 3, &cfg.layers)?;
+        let trunk = Trunk::build(vb.pp("trunk"), 3, &cfg.layers, norm)?;
         let c = cfg.layers.last().map_or(3, |l| l.c_out);
         let head = Conv2dLayer::load(vb.pp("head"), c, cfg.n_objects, 1, ConvParams::new())?;
         Ok(Self {
@@ -132,9 +142,17 @@ impl SegNet {
     }
 }
 
+impl SegNet {
+    /// `[n, 3, h, w]` normalised image → `[n, n_objects, h / s, w / s]`
+    /// logits; `train` puts the training-time norms in batch-statistics mode.
+    pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        self.head.forward(&self.trunk.forward_t(x, train)?)
+    }
+}
+
 impl Module for SegNet {
     /// `[n, 3, h, w]` normalised image → `[n, n_objects, h / s, w / s]` logits.
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        self.head.forward(&self.trunk.forward(x)?)
+        self.forward_t(x, false)
     }
 }

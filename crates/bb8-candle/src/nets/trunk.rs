@@ -1,7 +1,7 @@
 //! A plain convolutional trunk: a list of conv → ReLU layers, with optional
 //! 2×2 max pooling after a layer. Every BB8 net here is built from one.
 
-use candle_core::{Module, Result, Tensor};
+use candle_core::{Module, ModuleT, Result, Tensor};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
@@ -114,15 +114,46 @@ pub fn trunk_flops(layers: &[ConvSpec], c_in: usize, h: usize, w: usize) -> u64 
     total
 }
 
+/// Epsilon of the training-time batch norms (PyTorch's default).
+pub const BATCH_NORM_EPS: f64 = 1e-5;
+
 /// Conv → ReLU (→ pool) layers; tensors named `{i}.weight`, `{i}.bias`.
+///
+/// Built with [`Trunk::load_for_training`], every conv is followed by a batch
+/// norm (`{i}.bn.weight|bias|running_mean|running_var`) before the ReLU:
+/// plain ReLU trunks trained from scratch converge slowly. Shipped weights
+/// never contain them: [`crate::nets::fold_batch_norms`] folds each norm into
+/// its conv, so run time is the plain trunk.
 #[derive(Debug, Clone)]
 pub struct Trunk {
-    layers: Vec<(Conv2dLayer, bool)>,
+    layers: Vec<Layer>,
+}
+
+#[derive(Debug, Clone)]
+struct Layer {
+    conv: Conv2dLayer,
+    norm: Option<candle_nn::BatchNorm>,
+    pool: bool,
 }
 
 impl Trunk {
     /// Loads (or creates, from a `VarMap`) the layers under `vb`.
     pub fn load(vb: VarBuilder<'_>, c_in: usize, specs: &[ConvSpec]) -> Result<Self> {
+        Self::build(vb, c_in, specs, false)
+    }
+
+    /// Creates the layers with a batch norm after every conv (training only).
+    pub fn load_for_training(vb: VarBuilder<'_>, c_in: usize, specs: &[ConvSpec]) -> Result<Self> {
+        Self::build(vb, c_in, specs, true)
+    }
+
+    /// [`Trunk::load`] (`norm` false) or [`Trunk::load_for_training`].
+    pub(crate) fn build(
+        vb: VarBuilder<'_>,
+        c_in: usize,
+        specs: &[ConvSpec],
+        norm: bool,
+    ) -> Result<Self> {
         validate_specs(specs).map_err(candle_core::Error::msg)?;
         let mut layers = Vec::with_capacity(specs.len());
         let mut c = c_in;
@@ -131,25 +162,46 @@ impl Trunk {
                 .with_padding_px(s.padding())
                 .with_stride_px(s.stride)
                 .with_dilation_px(s.dilation);
-            layers.push((
-                Conv2dLayer::load(vb.pp(i.to_string()), c, s.c_out, s.k, params)?,
-                s.pool,
-            ));
+            let vb_i = vb.pp(i.to_string());
+            let norm = if norm {
+                let cfg = candle_nn::BatchNormConfig {
+                    eps: BATCH_NORM_EPS,
+                    ..Default::default()
+                };
+                Some(candle_nn::batch_norm(s.c_out, cfg, vb_i.pp("bn"))?)
+            } else {
+                None
+            };
+            layers.push(Layer {
+                conv: Conv2dLayer::load(vb_i, c, s.c_out, s.k, params)?,
+                norm,
+                pool: s.pool,
+            });
             c = s.c_out;
         }
         Ok(Self { layers })
+    }
+
+    /// The forward pass; `train` selects batch statistics (and updates the
+    /// running ones) in the training-time norms. Without norms it is
+    /// [`Module::forward`].
+    pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let mut x = x.clone();
+        for l in &self.layers {
+            x = match &l.norm {
+                None => l.conv.forward(&x)?.relu()?,
+                Some(bn) => bn.forward_t(&l.conv.forward(&x)?, train)?.relu()?,
+            };
+            if l.pool {
+                x = max_pool2x2(&x)?;
+            }
+        }
+        Ok(x)
     }
 }
 
 impl Module for Trunk {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let mut x = x.clone();
-        for (conv, pool) in &self.layers {
-            x = conv.forward(&x)?.relu()?;
-            if *pool {
-                x = max_pool2x2(&x)?;
-            }
-        }
-        Ok(x)
+        self.forward_t(x, false)
     }
 }

@@ -178,8 +178,19 @@ pub struct WindowNet {
 impl WindowNet {
     /// Loads (or creates) the net under `vb`.
     pub fn load(vb: VarBuilder<'_>, cfg: &WindowNetConfig) -> Result<Self> {
+        Self::build(vb, cfg, false)
+    }
+
+    /// Creates the net with training-time batch norms in its trunk (see
+    /// [`Trunk::load_for_training`]).
+    pub fn load_for_training(vb: VarBuilder<'_>, cfg: &WindowNetConfig) -> Result<Self> {
+        Self::build(vb, cfg, true)
+    }
+
+    fn build(vb: VarBuilder<'_>, cfg: &WindowNetConfig, norm: bool) -> Result<Self> {
         cfg.validate().map_err(candle_core::Error::msg)?;
-        let trunk = Trunk::load(vb.pp("trunk"), cfg.kind.in_channels(), &cfg.layers)?;
+        let c_in = cfg.kind.in_channels();
+        let trunk = Trunk::build(vb.pp("trunk"), c_in, &cfg.layers, norm)?;
         let mut fc = Vec::with_capacity(cfg.hidden.len() + 1);
         let mut prev = cfg.flat_len();
         for (j, &h) in cfg
@@ -204,10 +215,11 @@ impl WindowNet {
     }
 }
 
-impl Module for WindowNet {
-    /// `[n, c, s, s]` normalised window (and rendering) → `[n, out_dim]`.
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let mut x = self.trunk.forward(x)?.flatten_from(1)?;
+impl WindowNet {
+    /// `[n, c, s, s]` normalised window (and rendering) → `[n, out_dim]`;
+    /// `train` puts the training-time norms in batch-statistics mode.
+    pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let mut x = self.trunk.forward_t(x, train)?.flatten_from(1)?;
         let last = self.fc.len().saturating_sub(1);
         for (j, l) in self.fc.iter().enumerate() {
             x = l.forward(&x)?;
@@ -216,5 +228,12 @@ impl Module for WindowNet {
             }
         }
         Ok(x)
+    }
+}
+
+impl Module for WindowNet {
+    /// `[n, c, s, s]` normalised window (and rendering) → `[n, out_dim]`.
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.forward_t(x, false)
     }
 }

@@ -16,6 +16,11 @@ use super::rng::Pcg32;
 /// LM-O test poses lie between about 300 mm and 1500 mm from the camera.
 pub const LMO_DISTANCE_RANGE_MM: (f64, f64) = (300.0, 1500.0);
 
+/// Largest in-plane roll of the LM-O prior \[rad\] (45°): LINEMOD scenes
+/// were filmed with a hand-held camera kept roughly upright around objects
+/// standing on a table, so the object's up axis stays near the image's.
+pub const LMO_MAX_ROLL_RAD: f64 = core::f64::consts::FRAC_PI_4;
+
 /// Which part of the viewing sphere the camera may be on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ViewSphere {
@@ -51,6 +56,18 @@ impl Default for PoseSamplerConfig {
 }
 
 impl PoseSamplerConfig {
+    /// The LM-O prior: objects stand on a table (model `+z` up, as in the
+    /// LINEMOD models), so the camera is on the upper hemisphere, rolled at
+    /// most [`LMO_MAX_ROLL_RAD`], at [`LMO_DISTANCE_RANGE_MM`]. A smaller
+    /// pose range than the full sphere is much easier to learn from scratch.
+    pub fn lmo() -> Self {
+        Self {
+            sphere: ViewSphere::UpperHemisphere,
+            distance_mm: LMO_DISTANCE_RANGE_MM,
+            max_inplane_rad: LMO_MAX_ROLL_RAD,
+        }
+    }
+
     /// Sets the viewing sphere.
     #[must_use]
     pub fn sphere(mut self, sphere: ViewSphere) -> Self {

@@ -132,7 +132,8 @@ pub struct SceneConfig {
 }
 
 impl SceneConfig {
-    /// The LM-O camera (640×480) with the default ranges.
+    /// The LM-O camera (640×480) with the LM-O pose prior
+    /// ([`PoseSamplerConfig::lmo`]) and the default ranges otherwise.
     pub fn lmo() -> Self {
         Self {
             k: Intrinsics {
@@ -143,7 +144,7 @@ impl SceneConfig {
             },
             width: 640,
             height: 480,
-            poses: PoseSamplerConfig::default(),
+            poses: PoseSamplerConfig::lmo(),
             light: LightConfig::default(),
             augment: AugmentConfig::default(),
             window: WindowRule::default(),
