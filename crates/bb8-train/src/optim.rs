@@ -5,6 +5,7 @@
 
 use std::collections::HashMap;
 
+use bb8_candle::ops::{adamw_update, AdamWUpdate};
 use candle_core::{backprop::GradStore, Result, Tensor, Var};
 
 /// AdamW hyper-parameters (the defaults of the paper and of PyTorch).
@@ -79,25 +80,28 @@ impl AdamW {
     pub fn step(&mut self, grads: &GradStore) -> Result<()> {
         self.step += 1;
         let p = self.params;
-        let t = self.step as i32;
-        let bc1 = 1.0 - p.beta1.powi(t);
-        let bc2 = 1.0 - p.beta2.powi(t);
+        // In place and allocation-free, bit for bit the tensor-op formula (bb8-candle's
+        // tests/adamw.rs); the moments are this optimiser's own storages.
+        let u = AdamWUpdate {
+            lr: p.lr,
+            beta1: p.beta1,
+            beta2: p.beta2,
+            eps: p.eps,
+            weight_decay: p.weight_decay,
+            step: self.step,
+        };
         for s in &mut self.slots {
             let Some(g) = grads.get(s.var.as_tensor()) else {
                 continue;
             };
-            s.m = ((&s.m * p.beta1)? + (g * (1.0 - p.beta1))?)?;
-            s.v = ((&s.v * p.beta2)? + (g.sqr()? * (1.0 - p.beta2))?)?;
-            let m_hat = (&s.m / bc1)?;
-            let v_hat = (&s.v / bc2)?;
-            let update = (m_hat / (v_hat.sqrt()? + p.eps)?)?;
-            let decayed = (s.var.as_tensor() * (1.0 - p.lr * p.weight_decay))?;
-            s.var.set(&(decayed - (update * p.lr)?)?)?;
+            adamw_update(&s.var, &mut s.m, &mut s.v, g, &u)?;
         }
         Ok(())
     }
 
-    /// The moments as named tensors (`<name>.m`, `<name>.v`), for a checkpoint.
+    /// The moments as named tensors (`<name>.m`, `<name>.v`), for a checkpoint. They share
+    /// storage with the optimiser, which updates them in place: write them out before the next
+    /// [`AdamW::step`].
     pub fn state_tensors(&self) -> Vec<(String, Tensor)> {
         let mut out = Vec::with_capacity(2 * self.slots.len());
         for s in &self.slots {
@@ -123,7 +127,8 @@ impl AdamW {
                         s.var.dims()
                     )
                 }
-                *dst = t.clone();
+                // A copy: the moments are updated in place and must not alias the caller's map.
+                *dst = t.copy()?;
             }
         }
         self.step = step;

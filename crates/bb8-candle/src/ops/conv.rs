@@ -18,6 +18,7 @@ use candle_core::backend::BackendStorage;
 use candle_core::{bail, CpuStorage, CustomOp2, DType, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
+use super::epilogue::Epilogue;
 use super::geom::{Chunk, ConvGeom};
 use super::im2col::{col2im, im2col};
 use super::params::ConvParams;
@@ -73,7 +74,12 @@ impl CustomOp2 for Conv2dOp {
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let g = ConvGeom::new(l1.dims(), l2.dims(), &self.params)?;
-        let y = dispatch!(self.name(), s1, s2, forward(&g, s1, l1, s2, l2))?;
+        let y = dispatch!(
+            self.name(),
+            s1,
+            s2,
+            forward(&g, s1, l1, s2, l2, Epilogue::NONE)
+        )?;
         Ok((y, Shape::from(g.out_dims().to_vec())))
     }
 
@@ -84,30 +90,40 @@ impl CustomOp2 for Conv2dOp {
         _y: &Tensor,
         dy: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let dy = dy.contiguous()?;
-        let x_dims = x.dims4()?;
-        let w_dims = w.dims4()?;
-        // An input with no history (the image) needs no gradient: skip the larger GEMM.
-        let dx = if x.track_op() {
-            let op = ConvInputGrad {
-                params: self.params,
-                x_dims: [x_dims.0, x_dims.1, x_dims.2, x_dims.3],
-            };
-            Some(dy.apply_op2_no_bwd(w, &op)?)
-        } else {
-            None
-        };
-        let dw = if w.track_op() {
-            let op = ConvWeightGrad {
-                params: self.params,
-                w_dims: [w_dims.0, w_dims.1, w_dims.2, w_dims.3],
-            };
-            Some(x.apply_op2_no_bwd(&dy, &op)?)
-        } else {
-            None
-        };
-        Ok((dx, dw))
+        conv_backward(self.params, x, w, &dy.contiguous()?)
     }
+}
+
+/// The input and weight gradients of `conv2d(x, w)` for the contiguous output gradient `dy`;
+/// `None` for an operand that needs no gradient.
+pub(crate) fn conv_backward(
+    params: ConvParams,
+    x: &Tensor,
+    w: &Tensor,
+    dy: &Tensor,
+) -> Result<(Option<Tensor>, Option<Tensor>)> {
+    let x_dims = x.dims4()?;
+    let w_dims = w.dims4()?;
+    // An input with no history (the image) needs no gradient: skip the larger GEMM.
+    let dx = if x.track_op() {
+        let op = ConvInputGrad {
+            params,
+            x_dims: [x_dims.0, x_dims.1, x_dims.2, x_dims.3],
+        };
+        Some(dy.apply_op2_no_bwd(w, &op)?)
+    } else {
+        None
+    };
+    let dw = if w.track_op() {
+        let op = ConvWeightGrad {
+            params,
+            w_dims: [w_dims.0, w_dims.1, w_dims.2, w_dims.3],
+        };
+        Some(x.apply_op2_no_bwd(dy, &op)?)
+    } else {
+        None
+    };
+    Ok((dx, dw))
 }
 
 /// Layout of group `grp` of the contiguous weight at `w_off` as a `[nb, c_out_g, k_g]`
@@ -142,12 +158,13 @@ fn scatter_rows<T: Copy>(
     }
 }
 
-fn forward<T: Scratch>(
+pub(crate) fn forward<T: Scratch>(
     g: &ConvGeom,
     xs: &CpuStorage,
     xl: &Layout,
     ws: &CpuStorage,
     wl: &Layout,
+    ep: Epilogue<'_, T>,
 ) -> Result<CpuStorage> {
     let x = View4::<T>::new(xs, xl)?;
     let (ws, w_off) = contiguous::<T>(ws, wl)?;
@@ -165,7 +182,8 @@ fn forward<T: Scratch>(
                 &[x.stride[0], x.stride[1], 1],
                 x.offset + grp * g.c_in_g() * x.stride[1],
             );
-            let yg = matmul::<T>(&ws, &weight_layout(g, w_off, grp, g.n, false), xs, &rl)?;
+            let mut yg = matmul::<T>(&ws, &weight_layout(g, w_off, grp, g.n, false), xs, &rl)?;
+            ep.apply(&mut yg, m, p, grp * m);
             if g.groups == 1 {
                 return Ok(T::to_cpu_storage_owned(yg));
             }
@@ -177,7 +195,7 @@ fn forward<T: Scratch>(
 
     let chunks = g.chunks(g.c_in * g.kh * g.kw);
     if chunks.len() == 1 && g.groups == 1 {
-        let mut outs = forward_chunk(g, &x, &ws, w_off, &chunks[0])?;
+        let mut outs = forward_chunk(g, &x, &ws, w_off, &chunks[0], ep)?;
         return Ok(T::to_cpu_storage_owned(outs.pop().unwrap_or_default()));
     }
     let mut y = vec![T::from_f64(0.0); g.n * g.c_out * p];
@@ -190,14 +208,14 @@ fn forward<T: Scratch>(
     if parallel(chunks.len()) {
         let outs: Vec<Vec<Vec<T>>> = chunks
             .par_iter()
-            .map(|c| forward_chunk(g, &x, &ws, w_off, c))
+            .map(|c| forward_chunk(g, &x, &ws, w_off, c, ep))
             .collect::<Result<_>>()?;
         for (c, o) in chunks.iter().zip(&outs) {
             put(&mut y, c, o);
         }
     } else {
         for c in &chunks {
-            put(&mut y, c, &forward_chunk(g, &x, &ws, w_off, c)?);
+            put(&mut y, c, &forward_chunk(g, &x, &ws, w_off, c, ep)?);
         }
     }
     Ok(T::to_cpu_storage_owned(y))
@@ -209,13 +227,15 @@ fn parallel(n_chunks: usize) -> bool {
     n_chunks > 1 && candle_core::utils::get_num_threads() > 1
 }
 
-/// im2col + GEMM of one chunk: the `[nb, c_out_g, pixels]` output of each group.
+/// im2col + GEMM of one chunk: the `[nb, c_out_g, pixels]` output of each group, with the
+/// epilogue applied while it is still in cache.
 fn forward_chunk<T: Scratch>(
     g: &ConvGeom,
     x: &View4<'_, T>,
     ws: &CpuStorage,
     w_off: usize,
     c: &Chunk,
+    ep: Epilogue<'_, T>,
 ) -> Result<Vec<Vec<T>>> {
     let (k_all, pt) = (g.c_in * g.kh * g.kw, c.pixels(g));
     let mut col = T::take_len(Slot::Col, c.nb * k_all * pt);
@@ -230,7 +250,9 @@ fn forward_chunk<T: Scratch>(
                 &[k_all * pt, pt, 1],
                 grp * g.k_g() * pt,
             );
-            matmul::<T>(ws, &weight_layout(g, w_off, grp, c.nb, false), &col_s, &rl)
+            let mut yg = matmul::<T>(ws, &weight_layout(g, w_off, grp, c.nb, false), &col_s, &rl)?;
+            ep.apply(&mut yg, g.c_out_g(), pt, grp * g.c_out_g());
+            Ok(yg)
         })
         .collect();
     T::give(Slot::Col, T::cpu_storage_data(col_s)?);

@@ -3,12 +3,14 @@
 use candle_core::{bail, Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
-use super::conv::conv2d;
+use super::epilogue::Activation;
+use super::fused::conv2d_bias_act;
 use super::params::ConvParams;
 
 /// 2D convolution layer: weight `[c_out, c_in / groups, k, k]` named `weight`, optional bias
 /// `[c_out]` named `bias`, exactly as `candle_nn::conv2d` stores them, so weight files load into
-/// either. The forward pass is [`conv2d`] followed by a broadcast bias add.
+/// either. The forward pass is [`conv2d_bias_act`]: the convolution with the bias add fused
+/// into it (and, through [`Conv2dLayer::forward_act`], the activation too).
 #[derive(Debug, Clone)]
 pub struct Conv2dLayer {
     weight: Tensor,
@@ -109,6 +111,13 @@ impl Conv2dLayer {
     pub fn params(&self) -> ConvParams {
         self.params
     }
+
+    /// `act(conv(x) + bias)` as one op: the same values as `forward(x)` followed by `act`,
+    /// without the separate passes, allocations and gradient nodes of the bias add and the
+    /// activation (see [`conv2d_bias_act`] for the ReLU gradient at exactly 0).
+    pub fn forward_act(&self, x: &Tensor, act: Activation) -> Result<Tensor> {
+        conv2d_bias_act(x, &self.weight, self.bias.as_ref(), self.params, act)
+    }
 }
 
 impl From<candle_nn::Conv2d> for Conv2dLayer {
@@ -123,10 +132,6 @@ impl From<candle_nn::Conv2d> for Conv2dLayer {
 
 impl Module for Conv2dLayer {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let y = conv2d(x, &self.weight, self.params)?;
-        match &self.bias {
-            None => Ok(y),
-            Some(b) => y.broadcast_add(&b.reshape((1, b.dim(0)?, 1, 1))?),
-        }
+        self.forward_act(x, Activation::Identity)
     }
 }

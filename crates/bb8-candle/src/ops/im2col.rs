@@ -35,6 +35,49 @@ fn input_index(o: usize, tap: usize, pad: usize, stride: usize) -> usize {
     o * stride + tap - pad
 }
 
+/// `dst[i] = src[i * step]` for every `i` of `dst`; `src` must reach that far. Stride 2 (the
+/// downsampling convs) reads pairs, which the compiler turns into vector shuffles.
+#[inline]
+fn gather<T: Copy>(dst: &mut [T], src: &[T], step: usize) {
+    let Some(last) = dst.len().checked_sub(1) else {
+        return;
+    };
+    let src = &src[..last * step + 1];
+    if step == 2 {
+        for (d, pair) in dst[..last].iter_mut().zip(src.chunks_exact(2)) {
+            *d = pair[0];
+        }
+        dst[last] = src[last * step];
+    } else {
+        for (d, s) in dst.iter_mut().zip(src.iter().step_by(step)) {
+            *d = *s;
+        }
+    }
+}
+
+/// `dst[i * step] += src[i]` for every `i` of `src`: the adjoint of [`gather`].
+#[inline]
+fn scatter_add<T: WithDType>(dst: &mut [T], src: &[T], step: usize) {
+    let Some(last) = src.len().checked_sub(1) else {
+        return;
+    };
+    let dst = &mut dst[..last * step + 1];
+    match step {
+        1 => dst.iter_mut().zip(src).for_each(|(d, &s)| *d += s),
+        2 => {
+            for (pair, &s) in dst.chunks_exact_mut(2).zip(&src[..last]) {
+                pair[0] += s;
+            }
+            dst[last * step] += src[last];
+        }
+        _ => dst
+            .iter_mut()
+            .step_by(step)
+            .zip(src)
+            .for_each(|(d, &s)| *d += s),
+    }
+}
+
 /// Writes the column matrix of image `n`, input channels `chans`, output rows `rows` into
 /// `col` (row stride `ld`, at least the band's pixel count). Zero padding is written as zeros.
 pub(crate) fn im2col<T: WithDType>(
@@ -72,10 +115,7 @@ pub(crate) fn im2col<T: WithDType>(
                     if dense {
                         dst.copy_from_slice(&x.data[src0..src0 + dst.len()]);
                     } else {
-                        let step = g.stride * sw;
-                        for (i, d) in dst.iter_mut().enumerate() {
-                            *d = x.data[src0 + i * step];
-                        }
+                        gather(dst, &x.data[src0..], g.stride * sw);
                     }
                 }
                 r += 1;
@@ -112,15 +152,7 @@ pub(crate) fn col2im<T: WithDType>(
                     let ih = input_index(oh, ki * g.dil, g.pad, g.stride);
                     let src = &src_row[j * w_out + ow_ok.start..j * w_out + ow_ok.end];
                     let dst0 = plane + ih * w_in + iw0;
-                    if g.stride == 1 {
-                        for (d, &s) in dx[dst0..dst0 + src.len()].iter_mut().zip(src) {
-                            *d += s;
-                        }
-                    } else {
-                        for (i, &s) in src.iter().enumerate() {
-                            dx[dst0 + i * g.stride] += s;
-                        }
-                    }
+                    scatter_add(&mut dx[dst0..], src, g.stride);
                 }
                 r += 1;
             }
@@ -131,6 +163,26 @@ pub(crate) fn col2im<T: WithDType>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn gather_and_scatter_add_are_adjoint_strided_copies() {
+        let src: Vec<f32> = (0..40).map(|v| v as f32).collect();
+        for step in 1..5 {
+            for n in 0..9 {
+                let mut dst = vec![-1.0f32; n];
+                gather(&mut dst, &src, step);
+                let want: Vec<f32> = (0..n).map(|i| src[i * step]).collect();
+                assert_eq!(dst, want, "step {step} n {n}");
+                let mut acc = vec![1.0f32; 40];
+                scatter_add(&mut acc, &want, step);
+                for (i, a) in acc.iter().enumerate() {
+                    let hit = i % step == 0 && i / step < n;
+                    let expect = if hit { 1.0 + src[i] } else { 1.0 };
+                    assert_eq!(*a, expect, "step {step} n {n} at {i}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn valid_outputs_match_brute_force() {

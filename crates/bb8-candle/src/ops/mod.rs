@@ -2,11 +2,17 @@
 //!
 //! - [`conv2d`] / [`Conv2dLayer`]: im2col + GEMM convolution with a GEMM backward
 //!   (candle 0.11.1's input gradient is a direct loop).
+//! - [`conv2d_bias_act`]: the same with the bias add and ReLU fused into the op, forward and
+//!   backward (what [`Conv2dLayer::forward_act`] runs).
+//! - [`adamw_update`]: one AdamW step of a variable in place, bit for bit the tensor-op formula.
 //! - [`max_pool2x2`], [`upsample_nearest2x`]: replacements for candle ops whose gradients are
 //!   wrong (shared/notes/candle-cpu.md §1.2).
 
+mod adamw;
 mod conv;
 mod conv_layer;
+mod epilogue;
+mod fused;
 mod geom;
 mod im2col;
 mod params;
@@ -14,7 +20,10 @@ mod pool;
 mod scratch;
 mod strided;
 
+pub use adamw::{adamw_update, AdamWUpdate};
 pub use conv::conv2d;
 pub use conv_layer::Conv2dLayer;
+pub use epilogue::Activation;
+pub use fused::conv2d_bias_act;
 pub use params::ConvParams;
 pub use pool::{max_pool2x2, upsample_nearest2x};
