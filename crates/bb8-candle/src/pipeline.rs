@@ -26,11 +26,11 @@ use bb8_core::window::Window;
 use bb8_core::{
     epnp_corners, Box2, Corners2, Corners3, EpnpConfig, Intrinsics, ObjToCam, Symmetry,
 };
-use candle_core::{Module, Tensor, D};
+use candle_core::{Device, Module, Tensor, D};
 
 use crate::mesh::ObjectMesh;
 use crate::nets::{SegNet, WindowNet};
-use crate::preprocess::{rgb8_to_tensor, ImageRgb8};
+use crate::preprocess::{rgb8_to_planes, rgb8_to_tensor, ImageRgb8};
 use crate::refine::{
     RefineCtx, RefineKind, RefineTiming, Refined, RenderScratch, MAX_REFINE_ITERATIONS,
 };
@@ -61,7 +61,8 @@ pub struct StageTimings {
     pub fine_s: f64,
     /// Range classifier (symmetric objects).
     pub classifier_s: f64,
-    /// Window resampling and the corner net.
+    /// Window resampling and this object's share of the corner net, which
+    /// runs once on the windows of all objects of the frame.
     pub corners_s: f64,
     /// EPnP with refinement.
     pub pnp_s: f64,
@@ -272,12 +273,17 @@ impl Bb8 {
                 .collect(),
             None => self.locate(image, &wanted, &mut shared)?,
         };
-        let mut out = Vec::new();
+        let mut prepared = Vec::with_capacity(located.len());
         for (i, loc) in located {
             let Some(loc) = loc else { continue };
             let mut t = shared;
             t.fine_s = loc.fine_s;
-            if let Some(e) = self.pose_of(image, k, i, &loc, opts, &mut t)? {
+            prepared.push(self.prepare(image, i, loc, t)?);
+        }
+        let rows = self.corner_rows(&mut prepared)?;
+        let mut out = Vec::with_capacity(prepared.len());
+        for (p, row) in prepared.into_iter().zip(&rows) {
+            if let Some(e) = self.finish(image, k, p, row, opts)? {
                 out.push(e);
             }
         }
@@ -405,16 +411,16 @@ impl Bb8 {
         }))
     }
 
-    /// The pose of object `i` from its 2D location (paper §3.2–3.3).
-    fn pose_of(
+    /// The window of object `i` (paper §3.2), its pose range from the
+    /// classifier and the window pixels for the corner net, mirrored when the
+    /// range says so (§3.3).
+    fn prepare(
         &self,
         image: &ImageRgb8<'_>,
-        k: &Intrinsics,
         i: usize,
-        loc: &Located,
-        opts: &EstimateOptions,
-        t: &mut StageTimings,
-    ) -> Result<Option<Estimate>> {
+        loc: Located,
+        mut t: StageTimings,
+    ) -> Result<Prepared> {
         let obj = &self.objects[i];
         let rule = self.meta.window_rule;
         let side = rule.margin * loc.box_px.width().max(loc.box_px.height()).max(1.0);
@@ -447,19 +453,79 @@ impl Bb8 {
             &window.resample_spec(mirrored),
             &mut win_rgb,
         )?;
-        let out = self
-            .corners
-            .forward(&rgb8_to_tensor(&win_rgb, s, s, &self.meta.input)?)?;
-        let v = out.squeeze(0)?.to_vec1::<f32>()?;
+        t.corners_s = t1.elapsed().as_secs_f64();
+        Ok(Prepared {
+            i,
+            loc,
+            window,
+            range,
+            mirrored,
+            win_rgb,
+            t,
+        })
+    }
+
+    /// The corner net g (Eq. 4) once on the windows of every prepared object
+    /// (one batch: the GEMMs run wider and, with `RAYON_NUM_THREADS` > 1, the
+    /// windows spread over the threads); each object is charged an equal
+    /// share of its time. Returns each window's output row.
+    fn corner_rows(&self, prepared: &mut [Prepared]) -> Result<Vec<Vec<f32>>> {
+        if prepared.is_empty() {
+            return Ok(Vec::new());
+        }
+        let s = self.meta.window_rule.size_px;
+        let t0 = Instant::now();
+        let mut planes = Vec::with_capacity(prepared.len() * 3 * s * s);
+        for p in prepared.iter() {
+            planes.extend(rgb8_to_planes(&p.win_rgb, s, s, &self.meta.input)?);
+        }
+        let x = Tensor::from_vec(planes, (prepared.len(), 3, s, s), &Device::Cpu)?;
+        let rows = self.corners.forward(&x)?.to_vec2::<f32>()?;
+        let share = t0.elapsed().as_secs_f64() / prepared.len() as f64;
+        for p in prepared.iter_mut() {
+            p.t.corners_s += share;
+        }
+        Ok(rows)
+    }
+
+    /// The pose of a prepared object from its corner-net output `row`:
+    /// un-mirroring, EPnP, the range's pose restored (§3.3), then the
+    /// refinement iterations (§3.4). `None` when no pose in front of the
+    /// camera explains the corners.
+    fn finish(
+        &self,
+        image: &ImageRgb8<'_>,
+        k: &Intrinsics,
+        p: Prepared,
+        row: &[f32],
+        opts: &EstimateOptions,
+    ) -> Result<Option<Estimate>> {
+        let Prepared {
+            i,
+            loc,
+            window,
+            range,
+            mirrored,
+            mut win_rgb,
+            mut t,
+        } = p;
+        let obj = &self.objects[i];
+        let s = self.meta.window_rule.size_px;
+        let t1 = Instant::now();
+        let slice = row
+            .get(16 * i..16 * (i + 1))
+            .ok_or_else(|| Error::input("the corner net has too few outputs"))?;
         let mut corners_win: Corners2 = core::array::from_fn(|c| {
-            let (u, w) = (v[16 * i + 2 * c], v[16 * i + 2 * c + 1]);
-            Point2::new(denormalise(u, s), denormalise(w, s))
+            Point2::new(
+                denormalise(slice[2 * c], s),
+                denormalise(slice[2 * c + 1], s),
+            )
         });
         if let (true, Some(axis)) = (mirrored, obj.symmetry.axis()) {
             corners_win = bb8_core::mirror::unmirror_corners(&corners_win, s as u32, axis.mirror)?;
         }
         let corners_px = window.corners_to_image(&corners_win);
-        t.corners_s = t1.elapsed().as_secs_f64();
+        t.corners_s += t1.elapsed().as_secs_f64();
         let t2 = Instant::now();
         if corners_px
             .iter()
@@ -514,7 +580,7 @@ impl Bb8 {
             box_px: loc.box_px,
             range,
             refine_updates: refined.updates,
-            timings: *t,
+            timings: t,
         }))
     }
 
@@ -643,6 +709,18 @@ pub fn denormalise(value: f32, size_px: usize) -> f64 {
 /// Window pixel → normalised window coordinate (the training target).
 pub fn normalise(u_px: f64, size_px: usize) -> f32 {
     ((u_px + 0.5) * 2.0 / size_px as f64 - 1.0) as f32
+}
+
+/// A located object with its window, pose range and corner-net window pixels.
+#[derive(Debug, Clone)]
+struct Prepared {
+    i: usize,
+    loc: Located,
+    window: Window,
+    range: Option<PoseRange>,
+    mirrored: bool,
+    win_rgb: Vec<u8>,
+    t: StageTimings,
 }
 
 /// A found object: its 2D centre, box, detection score, and the time its

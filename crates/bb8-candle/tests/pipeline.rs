@@ -251,3 +251,43 @@ fn the_refiner_sees_the_mesh_rendered_at_the_pose() {
     assert_eq!(r.iterations, 1);
     assert!(r.pose.is_finite());
 }
+
+/// The corner net runs once on the windows of all objects: each object's
+/// pose is the one it gets alone (a two-object set, one of them symmetric).
+#[test]
+fn objects_estimated_together_match_each_alone() {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/golden/weights.safetensors");
+    let net = Bb8::from_file(&p).unwrap();
+    let rgb = image();
+    let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
+    let b = |u: f64, v: f64| Box2 {
+        u_min: u,
+        v_min: v,
+        u_max: u + 70.0,
+        v_max: v + 50.0,
+    };
+    let boxes: BTreeMap<u32, Box2> = [(1, b(200.0, 150.0)), (10, b(380.0, 260.0))].into();
+    let both = EstimateOptions {
+        known_boxes: Some(boxes.clone()),
+        ..Default::default()
+    };
+    let all = net.estimate(&img, &k(), &both).unwrap();
+    let mut found = 0;
+    for id in [1, 10] {
+        let alone = EstimateOptions {
+            objects: Some(vec![id]),
+            ..both.clone()
+        };
+        let one = net.estimate(&img, &k(), &alone).unwrap();
+        let joint: Vec<_> = all.iter().filter(|e| e.obj_id == id).collect();
+        assert_eq!(one.len(), joint.len(), "object {id}");
+        for (a, j) in one.iter().zip(joint) {
+            found += 1;
+            assert_eq!(a.range, j.range);
+            for (p, q) in a.corners_px.iter().zip(&j.corners_px) {
+                assert!((p - q).norm() < 1e-3, "object {id}: {p} vs {q}");
+            }
+        }
+    }
+    assert!(found >= 1, "no pose at all: the test would check nothing");
+}

@@ -1,0 +1,160 @@
+//! The run-time pipeline (`Bb8::estimate`) on a 640×480 frame, with the
+//! nets' compact presets (weights: `bench_weights.rs`, planted so that the
+//! segmentation finds each object as an 88 px square and EPnP gets a pose).
+//!
+//! ```bash
+//! RAYON_NUM_THREADS=1 cargo bench -p bb8-benches --bench pipeline -- /t1
+//! RAYON_NUM_THREADS=2 cargo bench -p bb8-benches --bench pipeline -- lmo8
+//! ```
+//! Ids end in `/t<threads>` (the bb8 ops and candle's matmul thread by
+//! `RAYON_NUM_THREADS`, read at each call); before each bench the median
+//! per-stage times of 20 runs are printed (`StageTimings`):
+//! - `pipeline/single_object_640x480`: the ape alone: resize, coarse and fine
+//!   segmentation, window, corner net, EPnP;
+//! - `pipeline/refine_iteration_{mask,color}`: one refinement iteration of the ape
+//!   (render its 2825-triangle mesh at a pose, mask or colour refiner, corner
+//!   update, EPnP), as `Bb8::refine` runs it;
+//! - `pipeline/lmo8_640x480`: the 8 LM-O objects of one frame (8-object heads,
+//!   range classifiers for the eggbox and the glue), without refinement.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod bench_weights;
+
+use std::hint::black_box;
+
+use bb8_candle::{Bb8, EstimateOptions, ImageRgb8, RefineKind};
+use bb8_core::nalgebra::{Rotation3, Vector3};
+use bb8_core::window::window_for_box;
+use bb8_core::{project_points, Bbox3, Box2, ObjToCam};
+use bench_weights::{frame, lmo_k, write_set, FRAME_WH, LMO_IDS};
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+
+/// Runs for the per-stage medians printed before each bench.
+const STAGE_RUNS: usize = 20;
+
+fn median(v: impl Iterator<Item = f64>) -> f64 {
+    let mut v: Vec<f64> = v.collect();
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Median per-stage times of `estimate` \[ms\], summed over the objects
+/// (shared stages counted once).
+fn print_stage_medians(net: &Bb8, img: &ImageRgb8<'_>, what: &str) {
+    let k = lmo_k();
+    let runs: Vec<Vec<bb8_candle::StageTimings>> = (0..STAGE_RUNS)
+        .map(|_| {
+            let e = net.estimate(img, &k, &EstimateOptions::default()).unwrap();
+            e.iter().map(|e| e.timings).collect()
+        })
+        .collect();
+    let per = |f: fn(&bb8_candle::StageTimings) -> f64, shared: bool| {
+        1e3 * median(runs.iter().map(|r| {
+            if shared {
+                f(&r[0])
+            } else {
+                r.iter().map(f).sum()
+            }
+        }))
+    };
+    eprintln!(
+        "{what} stage medians [ms]: resize {:.2} coarse {:.2} fine {:.2} classifier {:.2} corners {:.2} pnp {:.3}",
+        per(|t| t.resize_s, true),
+        per(|t| t.coarse_s, true),
+        per(|t| t.fine_s, false),
+        per(|t| t.classifier_s, false),
+        per(|t| t.corners_s, false),
+        per(|t| t.pnp_s, false),
+    );
+}
+
+fn threads() -> String {
+    format!("t{}", candle_core::utils::get_num_threads())
+}
+
+fn bench_pipeline(c: &mut Criterion) {
+    let (w, h) = FRAME_WH;
+    let k = lmo_k();
+    let t = threads();
+    let mut g = c.benchmark_group("pipeline");
+
+    let (path, meta) = write_set("pipeline_ape.safetensors", &[1], true, true, &[]);
+    let ape = Bb8::from_file(&path).unwrap();
+    let rgb = frame(1);
+    let img = ImageRgb8::new(&rgb, w, h).unwrap();
+    let est = ape.estimate(&img, &k, &EstimateOptions::default()).unwrap();
+    assert_eq!(est.len(), 1, "the planted set must find the ape");
+    eprintln!(
+        "single object: box {:.0}x{:.0} px",
+        est[0].box_px.width(),
+        est[0].box_px.height()
+    );
+    print_stage_medians(&ape, &img, "single object");
+    g.bench_function(BenchmarkId::new("single_object_640x480", &t), |b| {
+        b.iter(|| black_box(ape.estimate(&img, &k, &EstimateOptions::default()).unwrap()))
+    });
+
+    // The ape about 800 mm away, tilted, in its 64 px window.
+    let pose = ObjToCam::new(
+        Rotation3::from_euler_angles(0.4, -0.3, 0.2),
+        Vector3::new(-7.0, -3.0, 800.0),
+    );
+    let o = &meta.objects[0];
+    let bbox = Bbox3::from_extents(o.bbox_min_mm, o.bbox_size_mm).unwrap();
+    let uv = project_points(&bbox.corners(), &pose, &k).unwrap();
+    let window = window_for_box(
+        &Box2::from_points(&uv).unwrap(),
+        meta.window_rule.margin,
+        meta.window_rule.size_px,
+    )
+    .unwrap();
+    for (name, kind) in [("mask", RefineKind::Mask), ("color", RefineKind::Color)] {
+        let runs: Vec<_> = (0..STAGE_RUNS)
+            .map(|_| {
+                ape.refine(&img, &k, 1, &window, &pose, kind, 1)
+                    .unwrap()
+                    .timings[0]
+            })
+            .collect();
+        eprintln!(
+            "refine {name} medians [ms]: render+input {:.3}, net {:.3}, update {:.3}",
+            1e3 * median(runs.iter().map(|r| r.render_s)),
+            1e3 * median(runs.iter().map(|r| r.net_s)),
+            1e3 * median(runs.iter().map(|r| r.update_s)),
+        );
+        g.bench_function(
+            BenchmarkId::new(format!("refine_iteration_{name}"), &t),
+            |b| b.iter(|| black_box(ape.refine(&img, &k, 1, &window, &pose, kind, 1).unwrap())),
+        );
+    }
+
+    let (path8, _) = write_set("pipeline_lmo8.safetensors", &LMO_IDS, false, true, &[]);
+    let lmo = Bb8::from_file(&path8).unwrap();
+    let rgb8 = frame(LMO_IDS.len());
+    let img8 = ImageRgb8::new(&rgb8, w, h).unwrap();
+    let est8 = lmo
+        .estimate(&img8, &k, &EstimateOptions::default())
+        .unwrap();
+    assert_eq!(
+        est8.len(),
+        LMO_IDS.len(),
+        "the planted set must find all 8 objects"
+    );
+    print_stage_medians(&lmo, &img8, "8 objects");
+    g.bench_function(BenchmarkId::new("lmo8_640x480", &t), |b| {
+        b.iter(|| {
+            black_box(
+                lmo.estimate(&img8, &k, &EstimateOptions::default())
+                    .unwrap(),
+            )
+        })
+    });
+    g.finish();
+}
+
+criterion_group! {
+    name = pipeline;
+    config = Criterion::default().sample_size(30).noise_threshold(0.03);
+    targets = bench_pipeline
+}
+criterion_main!(pipeline);
