@@ -71,10 +71,26 @@ pub struct TrainArgs {
     /// Side of the pose-net window, in pixels
     #[arg(long, default_value_t = 64)]
     window_px: usize,
+    /// Threads for the nets' arithmetic (sets RAYON_NUM_THREADS unless it is set already).
+    /// Batches are made on one more thread. With 1 (the default) a step never waits on
+    /// candle's parallel element-wise ops, which spin on a barrier and were up to 50x slower
+    /// when other programs shared the cores
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
 }
+
+/// Environment variable that sizes rayon's global pool (read once, at its first use).
+const RAYON_THREADS_ENV: &str = "RAYON_NUM_THREADS";
 
 /// Runs `bb8 train`.
 pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
+    if args.threads == 0 {
+        return Err(CliError::input("--threads must be at least 1"));
+    }
+    if std::env::var_os(RAYON_THREADS_ENV).is_none() {
+        // Nothing has used rayon yet: the pool is built with this size.
+        std::env::set_var(RAYON_THREADS_ENV, args.threads.to_string());
+    }
     if args.batch == 0 {
         return Err(CliError::input("--batch must be at least 1"));
     }
