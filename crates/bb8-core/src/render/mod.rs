@@ -37,7 +37,7 @@ pub use shade::{Lighting, DEFAULT_AMBIENT, DEFAULT_DIFFUSE};
 use nalgebra::{Point3, Vector3};
 
 use self::clip::{CamVertex, Plane, Poly};
-use self::raster::{Screen, Writes, IN_GUARD, NEAR_OK};
+use self::raster::{PixelBox, Screen, Writes, IN_GUARD, NEAR_OK};
 use self::shade::Shader;
 use crate::{GeomError, Intrinsics, ObjToCam};
 
@@ -534,6 +534,22 @@ impl Frame<'_, '_> {
         target: &mut RenderTarget<'_>,
         vert: impl Fn(usize) -> Option<VertexScratch>,
     ) -> RenderStats {
+        // Only a mask to write (no depth, so no shading or interpolation):
+        // a loop of its own, smaller, so that it keeps its values in
+        // registers.
+        if !SHADE && target.depth.is_none() {
+            self.triangles_impl::<false, true>(target, vert)
+        } else {
+            self.triangles_impl::<SHADE, false>(target, vert)
+        }
+    }
+
+    /// [`Self::triangles`]; `MASK_ONLY`: the target has no depth buffer.
+    fn triangles_impl<const SHADE: bool, const MASK_ONLY: bool>(
+        &self,
+        target: &mut RenderTarget<'_>,
+        vert: impl Fn(usize) -> Option<VertexScratch>,
+    ) -> RenderStats {
         let mut stats = RenderStats::default();
         let (width, height) = (target.width, target.height);
         let positions = self.mesh.positions_mm;
@@ -566,6 +582,22 @@ impl Frame<'_, '_> {
                 };
                 if skip {
                     stats.culled += 1;
+                    continue;
+                }
+                if MASK_ONLY {
+                    // Most triangles of a detailed mesh in a small window
+                    // cover at most 2 × 2 pixel centres: tested in place.
+                    let Some(b) = PixelBox::new(&s, width, height) else {
+                        continue;
+                    };
+                    stats.scanned += 1;
+                    stats.pixels_covered += if b.is_small() {
+                        raster::fill_mask_small(target, &s, area, &b, self.writes.mask_value)
+                    } else {
+                        let mut s = s;
+                        let setup = raster::setup_in(&mut s, area, &b);
+                        raster::fill(target, &setup, &[[0.0; 3]; 3], self.writes)
+                    };
                     continue;
                 }
                 if let Some(setup) = raster::setup(s, area, width, height) {

@@ -114,6 +114,41 @@ struct PlaneEq {
     dy: f64,
 }
 
+/// The pixel centres a triangle's bounding box holds inside the window:
+/// columns `px0..=px1`, rows `py0..=py1` (non-empty).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct PixelBox {
+    px0: i64,
+    px1: i64,
+    py0: i64,
+    py1: i64,
+}
+
+impl PixelBox {
+    /// The box of the snapped triangle `s` in a `width × height` window;
+    /// `None` when it holds no pixel centre (a triangle between pixel
+    /// centres, or outside the window).
+    #[inline]
+    pub(crate) fn new(s: &[Screen; 3], width: usize, height: usize) -> Option<Self> {
+        let min_x = s[0].x.min(s[1].x).min(s[2].x) as i64;
+        let max_x = s[0].x.max(s[1].x).max(s[2].x) as i64;
+        let min_y = s[0].y.min(s[1].y).min(s[2].y) as i64;
+        let max_y = s[0].y.max(s[1].y).max(s[2].y) as i64;
+        // Pixel centres (integer coordinates) inside the bounding box and window.
+        let px0 = (-((-min_x) >> SUBPIXEL_BITS)).max(0);
+        let px1 = (max_x >> SUBPIXEL_BITS).min(width as i64 - 1);
+        let py0 = (-((-min_y) >> SUBPIXEL_BITS)).max(0);
+        let py1 = (max_y >> SUBPIXEL_BITS).min(height as i64 - 1);
+        (px0 <= px1 && py0 <= py1).then_some(Self { px0, px1, py0, py1 })
+    }
+
+    /// At most 2 × 2 pixel centres: the case of [`fill_mask_small`].
+    #[inline]
+    pub(crate) fn is_small(&self) -> bool {
+        self.px1 - self.px0 < 2 && self.py1 - self.py0 < 2
+    }
+}
+
 /// A triangle ready to scan: oriented clockwise on screen, with the pixel
 /// box it may cover (non-empty, inside the window).
 #[derive(Debug, Clone, Copy)]
@@ -135,6 +170,16 @@ pub(crate) struct Setup {
 /// window).
 #[inline]
 pub(crate) fn setup(mut s: [Screen; 3], area: i64, width: usize, height: usize) -> Option<Setup> {
+    if area == 0 {
+        return None;
+    }
+    let b = PixelBox::new(&s, width, height)?;
+    Some(setup_in(&mut s, area, &b))
+}
+
+/// [`setup`] with the pixel box known (`area` ≠ 0).
+#[inline]
+pub(crate) fn setup_in(s: &mut [Screen; 3], area: i64, b: &PixelBox) -> Setup {
     let mut order = [0, 1, 2];
     let mut area = area;
     if area < 0 {
@@ -142,27 +187,15 @@ pub(crate) fn setup(mut s: [Screen; 3], area: i64, width: usize, height: usize) 
         order = [0, 2, 1];
         area = -area;
     }
-    // Pixel centres (integer coordinates) inside the bounding box and window.
-    let min_x = s[0].x.min(s[1].x).min(s[2].x) as i64;
-    let max_x = s[0].x.max(s[1].x).max(s[2].x) as i64;
-    let min_y = s[0].y.min(s[1].y).min(s[2].y) as i64;
-    let max_y = s[0].y.max(s[1].y).max(s[2].y) as i64;
-    let px0 = (-((-min_x) >> SUBPIXEL_BITS)).max(0);
-    let px1 = (max_x >> SUBPIXEL_BITS).min(width as i64 - 1);
-    let py0 = (-((-min_y) >> SUBPIXEL_BITS)).max(0);
-    let py1 = (max_y >> SUBPIXEL_BITS).min(height as i64 - 1);
-    if px0 > px1 || py0 > py1 || area == 0 {
-        return None;
-    }
-    Some(Setup {
-        s,
+    Setup {
+        s: *s,
         order,
         area,
-        px0,
-        px1,
-        py0,
-        py1,
-    })
+        px0: b.px0,
+        px1: b.px1,
+        py0: b.py0,
+        py1: b.py1,
+    }
 }
 
 /// Scans a set-up triangle into `target`. `rgb` holds the shaded colours
@@ -182,6 +215,120 @@ pub(crate) fn fill(
     }
 }
 
+/// The three edge functions of a triangle at the first pixel centre of
+/// its box, and their steps per pixel \[1/SUB² px²\]. Edge i runs between
+/// the two vertices other than i; its function is ≥ 0 inside. A bias of −1
+/// excludes pixel centres exactly on edges that are neither top nor left.
+#[derive(Debug, Clone, Copy)]
+struct Edges {
+    at_first: [i64; 3],
+    step_x: [i64; 3],
+    step_y: [i64; 3],
+}
+
+impl Edges {
+    /// The edges of `s`, clockwise on screen (as oriented by [`setup`]).
+    #[inline]
+    fn new(s: &[Screen; 3], px0: i64, py0: i64) -> Self {
+        let mut e = Self {
+            at_first: [0; 3],
+            step_x: [0; 3],
+            step_y: [0; 3],
+        };
+        for i in 0..3 {
+            let (a, b) = (&s[(i + 1) % 3], &s[(i + 2) % 3]);
+            let (ax, ay) = (a.x as i64, a.y as i64);
+            let (dx, dy) = (b.x as i64 - ax, b.y as i64 - ay);
+            // Without branches: which way an edge runs is as good as
+            // random from one tiny triangle to the next.
+            let top_left = (dy < 0) | ((dy == 0) & (dx > 0));
+            let bias = top_left as i64 - 1;
+            e.at_first[i] = dx * (py0 * SUB - ay) - dy * (px0 * SUB - ax) + bias;
+            e.step_x[i] = -dy * SUB;
+            e.step_y[i] = dx * SUB;
+        }
+        e
+    }
+}
+
+/// Mask-only scan of a triangle (`area` from [`signed_area`], ≠ 0) whose
+/// box `b` holds at most 2 × 2 pixel centres ([`PixelBox::is_small`]): the
+/// box of most triangles of a detailed mesh in a small window (92 % of
+/// the scanned ones of LM-O obj_000001 in its 128 × 128 window). No loop
+/// and no data-dependent branch (coverage of pixel-sized triangles is
+/// unpredictable): the four candidates are tested at once; a second column
+/// (row) outside the box is the first one again, forced to fail, so
+/// nothing outside the box (or the window) is touched. Same pixels and
+/// count as [`fill`] on [`setup`].
+#[inline(always)]
+pub(crate) fn fill_mask_small(
+    target: &mut RenderTarget<'_>,
+    s: &[Screen; 3],
+    area: i64,
+    b: &PixelBox,
+    value: u8,
+) -> u32 {
+    let width = target.width;
+    let Some(mask) = target.mask.as_deref_mut() else {
+        return 0;
+    };
+    // Vertices relative to the first candidate, oriented clockwise like
+    // [`setup`]: vertices 1 and 2 swapped when area < 0, by an xor with a
+    // mask (all ones then), since the sign of the area is as unpredictable
+    // as coverage.
+    let (ox, oy) = (b.px0 * SUB, b.py0 * SUB);
+    let swap = area >> 63;
+    let (x1, x2) = (s[1].x as i64, s[2].x as i64);
+    let (y1, y2) = (s[1].y as i64, s[2].y as i64);
+    let (dx12, dy12) = ((x1 ^ x2) & swap, (y1 ^ y2) & swap);
+    let x = [s[0].x as i64 - ox, (x1 ^ dx12) - ox, (x2 ^ dx12) - ox];
+    let y = [s[0].y as i64 - oy, (y1 ^ dy12) - oy, (y2 ^ dy12) - oy];
+    let (wide, tall) = (b.px1 > b.px0, b.py1 > b.py0);
+    // −1 (negative: fails) for a candidate beyond the box.
+    let (off_x, off_y) = (wide as i64 - 1, tall as i64 - 1);
+    let mut sign = [0, off_x, off_y, off_x | off_y];
+    for i in 0..3 {
+        // Edge i runs from vertex a to vertex c; its function at the first
+        // candidate is the cross product of their relative positions; one
+        // pixel right adds −dy·SUB, one down dx·SUB (as in [`Edges::new`]).
+        let (a, c) = ((i + 1) % 3, (i + 2) % 3);
+        let (dx, dy) = (x[c] - x[a], y[c] - y[a]);
+        // Top or left ⇔ dy < 0, or dy = 0 and dx > 0 ⇔ dy·2³² − dx < 0
+        // (|dx| < 2³⁰ inside the guard band): bias 0, else −1.
+        let top_left_key = (dy << 32) - dx;
+        let f = x[a] * y[c] - y[a] * x[c] + !(top_left_key >> 63);
+        let (sx, sy) = (-dy * SUB, dx * SUB);
+        sign[0] |= f;
+        sign[1] |= f + sx;
+        sign[2] |= f + sy;
+        sign[3] |= f + sx + sy;
+    }
+    let (x0, y0) = (b.px0 as usize, b.py0 as usize);
+    let (x1, y1) = (x0 + wide as usize, y0 + tall as usize);
+    let idx = [
+        y0 * width + x0,
+        y0 * width + x1,
+        y1 * width + x0,
+        y1 * width + x1,
+    ];
+    // Coverage of pixel-sized triangles is unpredictable, so the writes are
+    // `old & keep | value & !keep` with `keep` all ones outside, never a
+    // branch. `black_box` hides that `keep` is 0 or !0: otherwise the
+    // compiler turns this back into a select, and the select into a branch
+    // around the load of `old` (callgrind's branch simulator: 10 000 more
+    // mispredicted branches per render of obj_000001).
+    let keep = core::hint::black_box(sign.map(|sg| (sg >> 63) as u32));
+    let value = u32::from(value);
+    let mut covered = 0u32;
+    for (&i, &k) in idx.iter().zip(keep.iter()) {
+        if let Some(m) = mask.get_mut(i) {
+            *m = ((u32::from(*m) & k) | (value & !k)) as u8;
+            covered += (k & 1) ^ 1;
+        }
+    }
+    covered
+}
+
 /// [`fill`] for a fixed set of buffers: `DEPTH` resolves visibility (and
 /// writes ids), `SHADE` writes colour.
 fn fill_impl<const DEPTH: bool, const SHADE: bool>(
@@ -192,22 +339,9 @@ fn fill_impl<const DEPTH: bool, const SHADE: bool>(
 ) -> u32 {
     let s = &t.s;
     let (px0, px1, py0, py1) = (t.px0, t.px1, t.py0, t.py1);
-    // Edge i runs between the two vertices other than i; its function is
-    // ≥ 0 inside. Bias −1 excludes pixel centres exactly on edges that are
-    // neither top nor left.
-    let mut row = [0i64; 3];
-    let mut step_x = [0i64; 3];
-    let mut step_y = [0i64; 3];
-    for i in 0..3 {
-        let (a, b) = (&s[(i + 1) % 3], &s[(i + 2) % 3]);
-        let (ax, ay) = (a.x as i64, a.y as i64);
-        let (dx, dy) = (b.x as i64 - ax, b.y as i64 - ay);
-        let top_left = dy < 0 || (dy == 0 && dx > 0);
-        let bias = if top_left { 0 } else { -1 };
-        row[i] = dx * (py0 * SUB - ay) - dy * (px0 * SUB - ax) + bias;
-        step_x[i] = -dy * SUB;
-        step_y[i] = dx * SUB;
-    }
+    let edges = Edges::new(s, px0, py0);
+    let mut row = edges.at_first;
+    let (step_x, step_y) = (edges.step_x, edges.step_y);
 
     // Plane equations of 1/z and colour/z over the snapped triangle (only
     // when depth is resolved: a mask alone needs none).

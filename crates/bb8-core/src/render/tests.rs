@@ -401,6 +401,113 @@ fn top_left_rule_on_pixel_centres() {
     }
 }
 
+/// The mask-only path (loop-free for boxes of at most 2 × 2 pixel centres,
+/// the case of most triangles of a detailed mesh in a small window) against
+/// the general scan of a render with depth, and both against the fill rule
+/// evaluated directly, on 20 000 random triangles of up to 6 px: vertices
+/// on the 1/256 px grid or on half pixels (edges through pixel centres),
+/// both windings, across the window's borders, drawn over a mask that
+/// already holds another value.
+#[test]
+fn pixel_sized_triangles_follow_the_fill_rule_on_every_path() {
+    let (k, pose) = pixel_exact();
+    let (w, h) = (7usize, 5usize);
+    let cfg = RenderConfig::default().mask_value(3);
+    let mut state = 0x5eed_u64;
+    let mut next = move |n: i64| {
+        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) % n as u64) as i64
+    };
+    let (mut small_boxes, mut covered) = (0, 0);
+    for case in 0..20_000 {
+        // Positions in 1/256 px; every fourth case on half pixels.
+        let step = if case % 4 == 0 { 128 } else { 1 };
+        let (cx, cy) = (
+            next(w as i64 + 2) * 256 - 256,
+            next(h as i64 + 2) * 256 - 256,
+        );
+        // Half the cases within ±1.5 px of a centre, half within ±3 px.
+        let span = if case % 2 == 0 { 384 } else { 768 } / step;
+        let v: [(i64, i64); 3] = core::array::from_fn(|_| {
+            (
+                cx + (next(2 * span + 1) - span) * step,
+                cy + (next(2 * span + 1) - span) * step,
+            )
+        });
+        let p = v.map(|(x, y)| Point3::new(x as f64 / 256.0, y as f64 / 256.0, 1000.0));
+        let tris = [[0, 1, 2]];
+        let mesh = MeshRef::new(&p, &tris).unwrap();
+        let mut fast = vec![7u8; w * h];
+        let mut t = RenderTarget::new(w, h).with_mask(&mut fast);
+        let stats_fast = render(&mesh, &pose, &k, &mut t, &cfg).unwrap();
+        let (mut general, mut depth) = (vec![7u8; w * h], vec![0f32; w * h]);
+        let mut t = RenderTarget::new(w, h)
+            .with_mask(&mut general)
+            .with_depth(&mut depth);
+        let stats_general = render(&mesh, &pose, &k, &mut t, &cfg).unwrap();
+        // The fill rule: clockwise on screen (v down), edge functions ≥ 0
+        // on top and left edges, > 0 on the others.
+        let mut o = v;
+        let area = (o[1].0 - o[0].0) * (o[2].1 - o[0].1) - (o[1].1 - o[0].1) * (o[2].0 - o[0].0);
+        if area < 0 {
+            o.swap(1, 2);
+        }
+        let mut want = vec![7u8; w * h];
+        let (mut xs, mut ys) = (Vec::new(), Vec::new());
+        for py in 0..h as i64 {
+            for px in 0..w as i64 {
+                let inside = area != 0
+                    && (0..3).all(|i| {
+                        let (a, b) = (o[(i + 1) % 3], o[(i + 2) % 3]);
+                        let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+                        let e = dx * (py * 256 - a.1) - dy * (px * 256 - a.0);
+                        let top_left = dy < 0 || (dy == 0 && dx > 0);
+                        if top_left {
+                            e >= 0
+                        } else {
+                            e > 0
+                        }
+                    });
+                if inside {
+                    want[py as usize * w + px as usize] = 3;
+                    xs.push(px);
+                    ys.push(py);
+                }
+            }
+        }
+        assert_eq!(fast, want, "case {case}: {v:?}");
+        assert_eq!(general, want, "case {case}: {v:?}");
+        let n = xs.len() as u32;
+        assert_eq!(
+            (stats_fast.pixels_covered, stats_general.pixels_covered),
+            (n, n)
+        );
+        covered += n;
+        // Pixel centres in the bounding box, inside the window.
+        let centres = |lo: i64, hi: i64, n: usize| {
+            let first = (-((-lo).div_euclid(256))).max(0);
+            let last = hi.div_euclid(256).min(n as i64 - 1);
+            (last - first + 1).max(0)
+        };
+        let (xs_v, ys_v) = (v.map(|q| q.0), v.map(|q| q.1));
+        let bw = centres(*xs_v.iter().min().unwrap(), *xs_v.iter().max().unwrap(), w);
+        let bh = centres(*ys_v.iter().min().unwrap(), *ys_v.iter().max().unwrap(), h);
+        if area != 0 && (1..=2).contains(&bw) && (1..=2).contains(&bh) {
+            small_boxes += 1;
+        }
+    }
+    // Both paths were exercised (measured: 7344 of the 20 000 boxes are
+    // small), and the cases cover pixels (18 563 in all).
+    assert!(
+        (4000..16_000).contains(&small_boxes),
+        "{small_boxes} small boxes"
+    );
+    assert!(covered > 10_000, "{covered} pixels");
+}
+
 #[test]
 fn shared_edges_are_filled_exactly_once() {
     let (k, pose) = pixel_exact();
