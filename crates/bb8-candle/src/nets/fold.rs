@@ -194,10 +194,8 @@ mod tests {
         let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
         let _ = WindowNet::load_for_training(vb, &WindowNetConfig::classifier_tiny(2)).unwrap();
         vm.data().lock().unwrap().remove("trunk.0.bn.running_var");
-        let e = match fold_batch_norms(&vm) {
-            Ok(_) => panic!("folded a norm without its variance"),
-            Err(e) => e.to_string(),
-        };
+        let e = fold_batch_norms(&vm).err().map(|e| e.to_string());
+        let e = e.expect("folding a norm without its variance must fail");
         assert!(e.contains("trunk.0.bn.running_var"), "{e}");
     }
 }
