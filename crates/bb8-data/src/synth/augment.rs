@@ -7,7 +7,7 @@
 use image::codecs::jpeg::{JpegDecoder, JpegEncoder};
 use image::{ExtendedColorType, ImageDecoder};
 
-use super::rng::Pcg32;
+use super::rng::{Pcg32, NORMAL_FAST_MAX_SUM};
 
 /// Ranges of the random photometric changes. Each factor is drawn uniformly
 /// in its range; a probability of 0 disables an operation.
@@ -185,38 +185,50 @@ pub fn gaussian_blur(
     let kernel = &kernel[..2 * radius + 1];
     scratch.clear();
     scratch.resize(rgb.len(), 0);
-    // Horizontal: rgb -> scratch.
+    // Each output sample is Σⱼ wⱼ·inputⱼ summed in tap order j = 0..2r (as a per-pixel loop
+    // would), but the loops run tap-outer, sample-inner over whole rows in f32, so the
+    // compiler vectorises them; clamped edges come from a padded row.
+    let row_len = width * 3;
+    let mut acc = vec![0.0f32; row_len];
+    // Horizontal: rgb -> scratch, through a row padded by `radius` edge pixels on each side.
+    let mut padded = vec![0.0f32; (width + 2 * radius) * 3];
     for y in 0..height {
-        let row = &rgb[y * width * 3..(y + 1) * width * 3];
-        let out = &mut scratch[y * width * 3..(y + 1) * width * 3];
-        for x in 0..width {
-            let mut acc = [0.0f32; 3];
-            for (j, w) in kernel.iter().enumerate() {
-                let xx = (x + j).saturating_sub(radius).min(width - 1);
-                for ch in 0..3 {
-                    acc[ch] += w * f32::from(row[xx * 3 + ch]);
-                }
-            }
+        let row = &rgb[y * row_len..(y + 1) * row_len];
+        for (px, p) in padded.chunks_exact_mut(3).enumerate() {
+            let xx = px.saturating_sub(radius).min(width - 1);
             for ch in 0..3 {
-                out[x * 3 + ch] = (acc[ch] + 0.5).clamp(0.0, 255.0) as u8;
+                p[ch] = f32::from(row[xx * 3 + ch]);
             }
         }
+        acc.fill(0.0);
+        for (j, &w) in kernel.iter().enumerate() {
+            for (a, &v) in acc.iter_mut().zip(&padded[j * 3..j * 3 + row_len]) {
+                *a += w * v;
+            }
+        }
+        let out = &mut scratch[y * row_len..(y + 1) * row_len];
+        for (o, &a) in out.iter_mut().zip(&acc) {
+            *o = (a + 0.5).clamp(0.0, 255.0) as u8;
+        }
     }
-    // Vertical: scratch -> rgb.
+    // Vertical: scratch -> rgb, tap j of output row y reading row clamp(y + j − radius).
+    let mut src_row = vec![0.0f32; row_len];
     for y in 0..height {
-        for x in 0..width {
-            let mut acc = [0.0f32; 3];
-            for (j, w) in kernel.iter().enumerate() {
-                let yy = (y + j).saturating_sub(radius).min(height - 1);
-                let i = (yy * width + x) * 3;
-                for ch in 0..3 {
-                    acc[ch] += w * f32::from(scratch[i + ch]);
-                }
+        acc.fill(0.0);
+        for (j, &w) in kernel.iter().enumerate() {
+            let yy = (y + j).saturating_sub(radius).min(height - 1);
+            for (d, &v) in src_row
+                .iter_mut()
+                .zip(&scratch[yy * row_len..(yy + 1) * row_len])
+            {
+                *d = f32::from(v);
             }
-            let i = (y * width + x) * 3;
-            for ch in 0..3 {
-                rgb[i + ch] = (acc[ch] + 0.5).clamp(0.0, 255.0) as u8;
+            for (a, &v) in acc.iter_mut().zip(&src_row) {
+                *a += w * v;
             }
+        }
+        for (o, &a) in rgb[y * row_len..(y + 1) * row_len].iter_mut().zip(&acc) {
+            *o = (a + 0.5).clamp(0.0, 255.0) as u8;
         }
     }
 }
@@ -227,8 +239,13 @@ pub fn add_noise(rgb: &mut [u8], sigma: f64, rng: &mut Pcg32) {
         return;
     }
     let sigma = sigma as f32;
+    // `normal_fast` takes one of 1021 values: look them up (as f32, exactly as converted).
+    let table: Vec<f32> = (0..=NORMAL_FAST_MAX_SUM)
+        .map(|s| Pcg32::normal_fast_of_sum(s) as f32)
+        .collect();
     for v in rgb.iter_mut() {
-        *v = (f32::from(*v) + sigma * rng.normal_fast() as f32 + 0.5).clamp(0.0, 255.0) as u8;
+        let n = table[Pcg32::byte_sum(rng.next_u32()) as usize];
+        *v = (f32::from(*v) + sigma * n + 0.5).clamp(0.0, 255.0) as u8;
     }
 }
 
@@ -296,6 +313,77 @@ mod tests {
         for p in img.chunks_exact(3) {
             assert!(p[0].abs_diff(p[1]) <= 1 && p[1].abs_diff(p[2]) <= 1);
         }
+    }
+
+    /// The blur as a per-pixel loop with clamped taps: the definition the fast one must match.
+    fn blur_reference(rgb: &mut [u8], width: usize, height: usize, sigma_px: f64) {
+        let radius = ((3.0 * sigma_px).ceil() as usize).clamp(1, 16);
+        let mut k: Vec<f32> = (0..=2 * radius)
+            .map(|j| {
+                let d = j as f64 - radius as f64;
+                (-0.5 * d * d / (sigma_px * sigma_px)).exp() as f32
+            })
+            .collect();
+        let sum: f64 = k.iter().map(|&w| f64::from(w)).sum();
+        k.iter_mut().for_each(|w| *w /= sum as f32);
+        let mut tmp = vec![0u8; rgb.len()];
+        for y in 0..height {
+            for x in 0..width {
+                for ch in 0..3 {
+                    let mut acc = 0.0f32;
+                    for (j, w) in k.iter().enumerate() {
+                        let xx = (x + j).saturating_sub(radius).min(width - 1);
+                        acc += w * f32::from(rgb[(y * width + xx) * 3 + ch]);
+                    }
+                    tmp[(y * width + x) * 3 + ch] = (acc + 0.5).clamp(0.0, 255.0) as u8;
+                }
+            }
+        }
+        for y in 0..height {
+            for x in 0..width {
+                for ch in 0..3 {
+                    let mut acc = 0.0f32;
+                    for (j, w) in k.iter().enumerate() {
+                        let yy = (y + j).saturating_sub(radius).min(height - 1);
+                        acc += w * f32::from(tmp[(yy * width + x) * 3 + ch]);
+                    }
+                    rgb[(y * width + x) * 3 + ch] = (acc + 0.5).clamp(0.0, 255.0) as u8;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn blur_is_bitwise_the_per_pixel_definition() {
+        let mut rng = Pcg32::new(5, 5);
+        for (w, h, sigma) in [
+            (37, 23, 0.4),
+            (64, 48, 1.2),
+            (5, 90, 2.0),
+            (1, 1, 1.0),
+            (3, 2, 6.0),
+        ] {
+            let img: Vec<u8> = (0..w * h * 3).map(|_| rng.below(256) as u8).collect();
+            let (mut fast, mut want) = (img.clone(), img);
+            gaussian_blur(&mut fast, w, h, sigma, &mut Vec::new());
+            blur_reference(&mut want, w, h, sigma);
+            assert_eq!(fast, want, "{w}x{h} sigma {sigma}");
+        }
+    }
+
+    #[test]
+    fn noise_is_bitwise_normal_fast_per_sample() {
+        let img: Vec<u8> = (0..3000).map(|i| (i * 7 % 256) as u8).collect();
+        let mut fast = img.clone();
+        add_noise(&mut fast, 4.5, &mut Pcg32::new(2, 3));
+        let mut rng = Pcg32::new(2, 3);
+        let want: Vec<u8> = img
+            .iter()
+            .map(|&v| {
+                (f32::from(v) + 4.5f32 * rng.normal_fast() as f32 + 0.5).clamp(0.0, 255.0) as u8
+            })
+            .collect();
+        assert_eq!(fast, want);
     }
 
     #[test]

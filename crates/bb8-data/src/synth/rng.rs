@@ -15,6 +15,9 @@ pub struct Pcg32 {
     inc: u64,
 }
 
+/// Largest [`Pcg32::byte_sum`]: four bytes of 255.
+pub const NORMAL_FAST_MAX_SUM: u32 = 4 * 255;
+
 impl Pcg32 {
     /// A generator for `seed` on stream `stream` (independent sequences for
     /// different streams, e.g. one per worker or per image index).
@@ -77,8 +80,19 @@ impl Pcg32 {
     /// to unit variance; tails end at ±3.46). For per-pixel sensor noise,
     /// where [`Pcg32::normal`] would cost more than the rest of a frame.
     pub fn normal_fast(&mut self) -> f64 {
-        let r = self.next_u32();
-        let s = (r & 0xff) + ((r >> 8) & 0xff) + ((r >> 16) & 0xff) + (r >> 24);
+        Self::normal_fast_of_sum(Self::byte_sum(self.next_u32()))
+    }
+
+    /// The sum of the four bytes of `r` (0 to [`NORMAL_FAST_MAX_SUM`]), from which
+    /// [`Pcg32::normal_fast`] makes its value.
+    #[inline]
+    pub fn byte_sum(r: u32) -> u32 {
+        (r & 0xff) + ((r >> 8) & 0xff) + ((r >> 16) & 0xff) + (r >> 24)
+    }
+
+    /// The value [`Pcg32::normal_fast`] returns for a byte sum `s`.
+    #[inline]
+    pub fn normal_fast_of_sum(s: u32) -> f64 {
         // Four uniforms on 0..=255: mean 510, variance 4 · (256² − 1) / 12.
         const MEAN: f64 = 510.0;
         const INV_STD: f64 = 0.006_765_875_086_793_228; // 1 / sqrt(4 * 65535 / 12)

@@ -636,27 +636,38 @@ impl SceneGenerator {
         } else {
             project_corners(&obj.bbox, &target_pose, &kw)?
         };
-        // Camera noise on the region (as a real camera would add it), then
-        // the run-time resampler into the window.
-        let mut scratch = Vec::new();
-        augment(&mut reg.rgb, n, n, &self.cfg.augment, rng, &mut scratch);
         let s = window.size_px;
         // Window pixel x is centred at image u = o_w + (x + 0.5) / s_w, which
         // is region pixel (u − o_r)·s_r − 0.5.
         let q_r = region.scale;
+        let origin = Point2::new(
+            (window.origin_px.x - region.origin_px.x) * q_r - 0.5,
+            (window.origin_px.y - region.origin_px.y) * q_r - 0.5,
+        );
+        let scale = window.scale / q_r;
+        // Camera noise on the region pixels the window reads (as a real camera
+        // would add it), then the run-time resampler into the window.
+        let crop = footprint(&origin, s as f64 / scale, n);
+        let mut crop_rgb = crop.copy_from(&reg.rgb, n);
+        let mut scratch = Vec::new();
+        augment(
+            &mut crop_rgb,
+            crop.w,
+            crop.h,
+            &self.cfg.augment,
+            rng,
+            &mut scratch,
+        );
         let spec = ResampleSpec {
-            origin_px: Point2::new(
-                (window.origin_px.x - region.origin_px.x) * q_r - 0.5,
-                (window.origin_px.y - region.origin_px.y) * q_r - 0.5,
-            ),
-            scale_u: window.scale / q_r,
-            scale_v: window.scale / q_r,
+            origin_px: Point2::new(origin.x - crop.x0 as f64, origin.y - crop.y0 as f64),
+            scale_u: scale,
+            scale_v: scale,
             out_w: s,
             out_h: s,
             mirror: mirrored,
         };
         let mut rgb = vec![0u8; s * s * 3];
-        resample_rgb8(&reg.rgb, n, n, &spec, &mut rgb)?;
+        resample_rgb8(&crop_rgb, crop.w, crop.h, &spec, &mut rgb)?;
         Ok(WindowSample {
             obj_id: obj.obj_id,
             rgb,
@@ -703,6 +714,50 @@ impl SceneGenerator {
         let center = Point3::new(c.x + r * dir.cos(), c.y + r * dir.sin(), z);
         let uv = self.cfg.k.project_unchecked(&center);
         place_at(self.sampler.rotation(rng), &uv, z, &self.cfg.k)
+    }
+}
+
+/// Region pixels kept around a window's footprint: the resampler's bilinear
+/// neighbours and supersamples reach 1 px past it, and a blur of up to
+/// `AugmentConfig::default().blur_sigma_px` = 1.2 px has a radius of ⌈3σ⌉ = 4 px,
+/// so the augmented pixels under the window match those of the whole region.
+const FOOTPRINT_MARGIN_PX: usize = 6;
+
+/// A rectangle of a square `n × n` region \[region px\].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Rect {
+    x0: usize,
+    y0: usize,
+    w: usize,
+    h: usize,
+}
+
+impl Rect {
+    /// Its pixels out of an `n`-wide RGB8 image.
+    fn copy_from(&self, rgb: &[u8], n: usize) -> Vec<u8> {
+        let mut out = Vec::with_capacity(self.w * self.h * 3);
+        for y in self.y0..self.y0 + self.h {
+            let at = (y * n + self.x0) * 3;
+            out.extend_from_slice(&rgb[at..at + self.w * 3]);
+        }
+        out
+    }
+}
+
+/// The part of an `n × n` region that a square window with top-left sample
+/// position `origin` and a side of `side` region pixels reads, with
+/// [`FOOTPRINT_MARGIN_PX`] around it, clamped to the region (never empty).
+fn footprint(origin: &Point2<f64>, side: f64, n: usize) -> Rect {
+    let m = FOOTPRINT_MARGIN_PX as f64;
+    let lo = |o: f64| ((o - m).floor().max(0.0) as usize).min(n - 1);
+    let hi = |o: f64| ((o + side + m).ceil().max(0.0) as usize + 1).min(n);
+    let (x0, y0) = (lo(origin.x), lo(origin.y));
+    let (x1, y1) = (hi(origin.x).max(x0 + 1), hi(origin.y).max(y0 + 1));
+    Rect {
+        x0,
+        y0,
+        w: x1 - x0,
+        h: y1 - y0,
     }
 }
 
@@ -909,6 +964,46 @@ mod tests {
         );
         let a = g.frame(5, 3, &[0]).unwrap();
         assert_eq!(a.rgb, g.frame(5, 3, &[0]).unwrap().rgb);
+    }
+
+    #[test]
+    fn resampling_the_footprint_equals_resampling_the_region() {
+        let n = 97;
+        let mut rng = Pcg32::new(3, 3);
+        let region: Vec<u8> = (0..n * n * 3).map(|_| rng.below(256) as u8).collect();
+        for (ox, oy, scale, mirror) in [
+            (10.3, 20.7, 0.5, false),
+            (-3.0, 40.0, 0.37, true),
+            (60.5, 61.2, 0.9, false),
+            (0.0, 0.0, 2.0, true),
+            (70.0, -1.5, 0.6, false),
+        ] {
+            let s = 24;
+            let origin = Point2::new(ox, oy);
+            let crop = footprint(&origin, s as f64 / scale, n);
+            let spec = |o: Point2<f64>| ResampleSpec {
+                origin_px: o,
+                scale_u: scale,
+                scale_v: scale,
+                out_w: s,
+                out_h: s,
+                mirror,
+            };
+            let mut want = vec![0u8; s * s * 3];
+            resample_rgb8(&region, n, n, &spec(origin), &mut want).unwrap();
+            let mut got = vec![0u8; s * s * 3];
+            let o = Point2::new(ox - crop.x0 as f64, oy - crop.y0 as f64);
+            resample_rgb8(
+                &crop.copy_from(&region, n),
+                crop.w,
+                crop.h,
+                &spec(o),
+                &mut got,
+            )
+            .unwrap();
+            assert_eq!(got, want, "{ox} {oy} {scale} {mirror}");
+            assert!(crop.x0 + crop.w <= n && crop.y0 + crop.h <= n);
+        }
     }
 
     #[test]
