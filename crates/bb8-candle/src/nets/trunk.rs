@@ -5,7 +5,7 @@ use candle_core::{Module, ModuleT, Result, Tensor};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
-use crate::ops::{max_pool2x2, Conv2dLayer, ConvParams};
+use crate::ops::{max_pool2x2, Activation, Conv2dLayer, ConvParams};
 
 /// One conv layer of a trunk (square kernel, zero padding that keeps the size
 /// at stride 1: `padding = dilation · (k − 1) / 2`).
@@ -189,7 +189,7 @@ impl Trunk {
         let mut x = x.clone();
         for l in &self.layers {
             x = match &l.norm {
-                None => l.conv.forward(&x)?.relu()?,
+                None => l.conv.forward_act(&x, Activation::Relu)?,
                 Some(bn) => bn.forward_t(&l.conv.forward(&x)?, train)?.relu()?,
             };
             if l.pool {
