@@ -478,7 +478,7 @@ impl Frame<'_, '_> {
 
     /// The vertex stage of vertex `i` at `p`: camera transform, near test,
     /// projection, and shading when the mesh has vertex normals.
-    #[inline]
+    #[inline(always)]
     fn vertex<const SHADE: bool>(&self, i: usize, p: &Point3<f64>) -> VertexScratch {
         let c = self.to_cam(p);
         if c.z < self.cfg.near_mm {

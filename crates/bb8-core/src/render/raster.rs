@@ -298,10 +298,10 @@ pub(crate) fn fill_mask_small(
         let top_left_key = (dy << 32) - dx;
         let f = x[a] * y[c] - y[a] * x[c] + !(top_left_key >> 63);
         let (sx, sy) = (-dy * SUB, dx * SUB);
-        sign[0] |= f;
-        sign[1] |= f + sx;
-        sign[2] |= f + sy;
-        sign[3] |= f + sx + sy;
+        let step = [0, sx, sy, sx + sy];
+        for (sg, st) in sign.iter_mut().zip(step) {
+            *sg |= f + st;
+        }
     }
     let (x0, y0) = (b.px0 as usize, b.py0 as usize);
     let (x1, y1) = (x0 + wide as usize, y0 + tall as usize);
@@ -387,19 +387,19 @@ fn fill_impl<const DEPTH: bool, const SHADE: bool>(
                 .and_then(|m| m.get_mut(row_base + x0..row_base + x1 + 1))
             {
                 if m.len() <= NARROW_PX {
-                    // Most boxes are a pixel or two wide: a scalar loop.
-                    // The empty `black_box` keeps the compiler from
-                    // vectorising it, whose per-triangle set-up costs more
-                    // than these few pixels (cachegrind: 10% fewer
-                    // instructions per render of obj_000001).
+                    // Most boxes are a few pixels wide: a scalar loop, with
+                    // the writes of `fill_mask_small` (and/or masks kept
+                    // from becoming a branch by `black_box`, which also
+                    // keeps the compiler from vectorising a loop whose
+                    // set-up costs more than these few pixels).
+                    let value = u32::from(writes.mask_value);
                     for px in m.iter_mut() {
-                        let inside = (e[0] | e[1] | e[2]) >= 0;
-                        covered += inside as u32;
-                        *px = if inside { writes.mask_value } else { *px };
+                        let keep = core::hint::black_box(((e[0] | e[1] | e[2]) >> 63) as u32);
+                        covered += (keep & 1) ^ 1;
+                        *px = ((u32::from(*px) & keep) | (value & !keep)) as u8;
                         e[0] += step_x[0];
                         e[1] += step_x[1];
                         e[2] += step_x[2];
-                        core::hint::black_box(());
                     }
                 } else {
                     for px in m.iter_mut() {
