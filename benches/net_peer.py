@@ -100,16 +100,23 @@ def session(model, threads):
     return ort.InferenceSession(model.SerializeToString(), so, providers=["CPUExecutionProvider"])
 
 
-def median_ms(sess, x, reps, min_s):
+def median_ms(sess, x, samples, sample_s):
+    """Measured as criterion measures (benches/nets.rs: 30 samples, 3 s warm-up): the median over
+    `samples` samples of the mean time of one call, each sample a run of calls lasting about
+    `sample_s`, so that time lost to other processes counts the same way on both sides (a per-call
+    median would drop it, criterion's per-sample means keep it)."""
     feed = {"x": x}
-    for _ in range(max(5, reps // 20)):
+    t_end, n = time.perf_counter() + 3.0, 0
+    while time.perf_counter() < t_end:
         sess.run(None, feed)
+        n += 1
+    per_sample = max(1, int(n / 3.0 * sample_s))
     ts = []
-    t_end = time.perf_counter() + min_s
-    while len(ts) < reps or time.perf_counter() < t_end:
+    for _ in range(samples):
         t0 = time.perf_counter()
-        sess.run(None, feed)
-        ts.append(time.perf_counter() - t0)
+        for _ in range(per_sample):
+            sess.run(None, feed)
+        ts.append((time.perf_counter() - t0) / per_sample)
     return float(np.median(ts)) * 1e3
 
 
@@ -141,8 +148,8 @@ def criterion_ms(bench_id, threads):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--reps", type=int, default=200)
-    ap.add_argument("--min-seconds", type=float, default=2.0)
+    ap.add_argument("--samples", type=int, default=30)
+    ap.add_argument("--sample-seconds", type=float, default=0.2)
     ap.add_argument("--dir", type=Path, default=ROOT / "target/bench-weights")
     a = ap.parse_args()
     print(f"onnxruntime {ort.__version__}, {a.threads} thread(s), batch 1, f32")
@@ -159,7 +166,7 @@ def main():
             y = sess.run(None, {"x": x})[0]
             want = ref.forward(cfg, t, key, x.astype(np.float64))
             err = float(np.abs(y - want).max() / max(1.0, np.abs(want).max()))
-            ms = median_ms(sess, x, a.reps, a.min_seconds)
+            ms = median_ms(sess, x, a.samples, a.sample_seconds)
             fl = flops(cfg, dims)
             bench_id = f"{label}_{key.replace('.', '_')}"
             ours = criterion_ms(bench_id, a.threads)

@@ -11,6 +11,8 @@
 //! per-stage times of 20 runs are printed (`StageTimings`):
 //! - `pipeline/single_object_640x480`: the ape alone: resize, coarse and fine
 //!   segmentation, window, corner net, EPnP;
+//! - `pipeline/resize_640x480_to_512x384`, `pipeline/window_112px_to_64x64`:
+//!   the frame's and one window's resampling alone (bb8-core `resample_rgb8`);
 //! - `pipeline/refine_iteration_{mask,color}`: one refinement iteration of the ape
 //!   (render its 2825-triangle mesh at a pose, mask or colour refiner, corner
 //!   update, EPnP), as `Bb8::refine` runs it;
@@ -23,8 +25,10 @@ mod bench_weights;
 use std::hint::black_box;
 
 use bb8_candle::{Bb8, EstimateOptions, ImageRgb8, RefineKind};
+use bb8_core::nalgebra::Point2;
 use bb8_core::nalgebra::{Rotation3, Vector3};
-use bb8_core::window::window_for_box;
+use bb8_core::resample::{resample_rgb8, ResampleSpec};
+use bb8_core::window::{window_for_box, Window};
 use bb8_core::{project_points, Bbox3, Box2, ObjToCam};
 use bench_weights::{frame, lmo_k, write_set, FRAME_WH, LMO_IDS};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
@@ -92,6 +96,36 @@ fn bench_pipeline(c: &mut Criterion) {
     print_stage_medians(&ape, &img, "single object");
     g.bench_function(BenchmarkId::new("single_object_640x480", &t), |b| {
         b.iter(|| black_box(ape.estimate(&img, &k, &EstimateOptions::default()).unwrap()))
+    });
+    // The resampling stages alone: the frame to the segmentation input, and
+    // one pose window (an 80 px box: a 112 px square into 64 px).
+    let [sw, sh] = meta.input.seg_input_wh;
+    let seg_spec = ResampleSpec {
+        origin_px: Point2::new(-0.5, -0.5),
+        scale_u: sw as f64 / w as f64,
+        scale_v: sh as f64 / h as f64,
+        out_w: sw,
+        out_h: sh,
+        mirror: false,
+    };
+    let mut seg_rgb = vec![0u8; sw * sh * 3];
+    g.bench_function(BenchmarkId::new("resize_640x480_to_512x384", &t), |b| {
+        b.iter(|| resample_rgb8(&rgb, w, h, &seg_spec, black_box(&mut seg_rgb)).unwrap())
+    });
+    let s = meta.window_rule.size_px;
+    let win = Window::centered(&Point2::new(320.0, 240.0), 112.0, s).unwrap();
+    let mut win_rgb = vec![0u8; s * s * 3];
+    g.bench_function(BenchmarkId::new("window_112px_to_64x64", &t), |b| {
+        b.iter(|| {
+            resample_rgb8(
+                &rgb,
+                w,
+                h,
+                &win.resample_spec(false),
+                black_box(&mut win_rgb),
+            )
+            .unwrap()
+        })
     });
 
     // The ape about 800 mm away, tilted, in its 64 px window.

@@ -273,13 +273,15 @@ impl Bb8 {
                 .collect(),
             None => self.locate(image, &wanted, &mut shared)?,
         };
-        let mut prepared = Vec::with_capacity(located.len());
-        for (i, loc) in located {
-            let Some(loc) = loc else { continue };
+        let found: Vec<(usize, Located)> = located
+            .into_iter()
+            .filter_map(|(i, loc)| Some((i, loc?)))
+            .collect();
+        let mut prepared = map_objects(&found, |&(i, loc)| {
             let mut t = shared;
             t.fine_s = loc.fine_s;
-            prepared.push(self.prepare(image, i, loc, t)?);
-        }
+            self.prepare(image, i, loc, t)
+        })?;
         let rows = self.corner_rows(&mut prepared)?;
         let mut out = Vec::with_capacity(prepared.len());
         for (p, row) in prepared.into_iter().zip(&rows) {
@@ -318,15 +320,13 @@ impl Bb8 {
         t.coarse_s = t1.elapsed().as_secs_f64();
         let grid = GridSize::new(gw, gh);
         let fine_grid = GridSize::new(gw * 2, gh * 2);
-        let mut out = Vec::with_capacity(wanted.len());
-        for &i in wanted {
+        map_objects(wanted, |&i| {
             let t2 = Instant::now();
             let probs: Vec<f32> = coarse[i].iter().flatten().copied().collect();
             let loc = self.locate_one(&x, i, &probs, grid, fine_grid, image)?;
             let fine_s = t2.elapsed().as_secs_f64();
-            out.push((i, loc.map(|l| Located { fine_s, ..l })));
-        }
-        Ok(out)
+            Ok((i, loc.map(|l| Located { fine_s, ..l })))
+        })
     }
 
     fn locate_one(
@@ -698,6 +698,22 @@ impl Bb8 {
             (1, kind.in_channels(), s, s),
             &candle_core::Device::Cpu,
         )?)
+    }
+}
+
+/// `f` over the objects `items`, in order; with `RAYON_NUM_THREADS` > 1
+/// (the switch of the conv op and candle's matmul) one object per rayon
+/// task: objects are independent and each is milliseconds of work, coarser
+/// than the per-op threading of batch-1 convolutions.
+fn map_objects<T: Sync, U: Send>(
+    items: &[T],
+    f: impl Fn(&T) -> Result<U> + Sync + Send,
+) -> Result<Vec<U>> {
+    if items.len() > 1 && candle_core::utils::get_num_threads() > 1 {
+        use rayon::prelude::*;
+        items.par_iter().map(f).collect()
+    } else {
+        items.iter().map(f).collect()
     }
 }
 
