@@ -6,7 +6,11 @@
 //! `calls` times: `epnp_closed` / `epnp_refined` (the 480 `bbox` problems of
 //! `testdata/pnp/problems.csv` at 1 px noise, cycled, as `epnp_bbox8_sigma1`)
 //! or `render_mask` / `render_mask_depth` / `render_colour` (LM-O obj_000001
-//! into its 128×128 window, as `render/obj_000001_128x128`). Instructions
+//! into its 128×128 window, as `render/obj_000001_128x128`); with more
+//! calls than a batch it also prints a rough wall-clock figure (the best
+//! mean over batches), for A/B runs of two builds in turn. `epnp_fingerprint`
+//! hashes every output of EPnP on the 2900 problems (closed form and
+//! refined), to show that a change leaves them bit for bit. Instructions
 //! per call = (Ir(calls) − Ir(0)) / calls:
 //!
 //! ```bash
@@ -59,10 +63,22 @@ fn main() {
                 .collect();
             let k = k_linemod();
             let mut acc = 0.0;
+            let (mut best_s, mut t0) = (f64::INFINITY, Instant::now());
             for i in 0..calls {
+                if i % problems.len() == 0 && i > 0 {
+                    best_s = best_s.min(t0.elapsed().as_secs_f64() / problems.len() as f64);
+                    t0 = Instant::now();
+                }
                 let p = &problems[i % problems.len()];
                 let s = epnp(black_box(&p.p_obj), black_box(&p.uv), &k, &cfg).unwrap();
                 acc += s.reprojection_rmse_px;
+            }
+            if calls > problems.len() {
+                println!(
+                    "best pass over the {} problems: {:.3} µs per call",
+                    problems.len(),
+                    best_s * 1e6
+                );
             }
             println!(
                 "{op} x{calls}: mean rmse {:.4} px",
@@ -132,6 +148,40 @@ fn main() {
                 fnv1a(&depth_bytes),
                 fnv1a(&rgb)
             );
+        }
+        "epnp_fingerprint" => {
+            // Every output bit of `epnp` on the 2900 problems, closed form
+            // and refined: an optimisation that claims to change nothing
+            // must leave these two hashes as they were.
+            let k = k_linemod();
+            let problems = load(&root.join(PROBLEMS_CSV));
+            for refine in [false, true] {
+                let cfg = EpnpConfig::default().refine(refine);
+                let mut bytes = Vec::new();
+                for p in &problems {
+                    match epnp(&p.p_obj, &p.uv, &k, &cfg) {
+                        Ok(s) => {
+                            let r = s.pose.cam_r_obj.matrix();
+                            let t = s.pose.cam_t_obj;
+                            let values = r.iter().chain(t.iter()).copied().chain([
+                                s.reprojection_rmse_px,
+                                s.closed_form_rmse_px,
+                                f64::from(s.lm_iterations),
+                            ]);
+                            for v in values {
+                                bytes.extend_from_slice(&v.to_bits().to_le_bytes());
+                            }
+                        }
+                        Err(e) => bytes.extend_from_slice(format!("{e:?}").as_bytes()),
+                    }
+                }
+                let what = if refine { "refined" } else { "closed form" };
+                println!(
+                    "epnp {what} on the {} problems: FNV-1a {:016x}",
+                    problems.len(),
+                    fnv1a(&bytes)
+                );
+            }
         }
         _ => panic!("unknown op {op}"),
     }

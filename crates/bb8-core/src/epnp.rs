@@ -619,17 +619,43 @@ const fn q_index(a: usize, b: usize) -> usize {
     b * (b + 1) / 2 + a
 }
 
-/// Step 5 (eq. 13): `L` (P × Q) of the distance constraints `L β̄ = ρ`.
-fn l_matrix<const NC: usize, const P: usize, const Q: usize>(
+/// The distance constraints of step 5 as quadratic forms in the betas:
+/// for pair p = (i, j), `‖c_i^c − c_j^c‖² = βᵀ W_p β` with
+/// `W_p[a][b] = (v_a^[i] − v_a^[j]) · (v_b^[i] − v_b^[j])`, stored as
+/// `w[a][b][p]`: the pairs innermost, so that the Gauss-Newton polish
+/// evaluates all of them at once (in SIMD lanes).
+type DistanceForms<const NC: usize, const P: usize> = [[[f64; P]; NC]; NC];
+
+/// Step 5: the forms `W_p` of [`DistanceForms`], computed once for the β
+/// linearisations ([`l_matrix`]) and the Gauss-Newton polish.
+fn distance_forms<const NC: usize, const P: usize>(
     kernel: &Kernel<NC>,
     pairs: &[(usize, usize); P],
-) -> SMatrix<f64, P, Q> {
-    let mut l = SMatrix::<f64, P, Q>::zeros();
-    for (row, &(i, j)) in pairs.iter().enumerate() {
+) -> DistanceForms<NC, P> {
+    let mut w = [[[0.0; P]; NC]; NC];
+    for (p, &(i, j)) in pairs.iter().enumerate() {
         let dv: [Vector3<f64>; NC] = array::from_fn(|kk| kernel[kk][i] - kernel[kk][j]);
         for b in 0..NC {
             for a in 0..b + 1 {
                 let d = dv[a].dot(&dv[b]);
+                w[a][b][p] = d;
+                w[b][a][p] = d;
+            }
+        }
+    }
+    w
+}
+
+/// Step 5 (eq. 13): `L` (P × Q) of the distance constraints `L β̄ = ρ`:
+/// row p holds the coefficients of `βᵀ W_p β` on the products `β_ab`.
+fn l_matrix<const NC: usize, const P: usize, const Q: usize>(
+    w: &DistanceForms<NC, P>,
+) -> SMatrix<f64, P, Q> {
+    let mut l = SMatrix::<f64, P, Q>::zeros();
+    for row in 0..P {
+        for b in 0..NC {
+            for a in 0..b + 1 {
+                let d = w[a][b][row];
                 l[(row, q_index(a, b))] = if a == b { d } else { 2.0 * d };
             }
         }
@@ -769,61 +795,97 @@ fn solve_spd<const N: usize>(a: &[[f64; N]; N], b: &[f64; N]) -> Option<[f64; N]
 }
 
 /// Step 6 (§3.4, eq. 15): Gauss-Newton on `Σ_pairs (L_row · β̄(β) − ρ)²` over
-/// all NC betas. Each row of `L` is the quadratic form `βᵀ W_p β` with
-/// `W_p[a][b] = (v_a^[i] − v_a^[j]) · (v_b^[i] − v_b^[j])`, so the residual is
-/// `βᵀ W_p β − ρ_p` and its gradient `2 W_p β`.
-fn gauss_newton<const NC: usize, const P: usize, const Q: usize>(
-    l: &SMatrix<f64, P, Q>,
+/// all NC betas. Each row of `L` is the quadratic form `βᵀ W_p β`
+/// ([`DistanceForms`]), so the residual is `βᵀ W_p β − ρ_p` and its
+/// gradient `2 W_p β`.
+///
+/// Returns true, and stops, when the iterate meets one of the polished
+/// hypotheses `done` ([`meets_any`]): from there it converges to that one,
+/// so the caller drops it, as it drops a hypothesis that converges to one
+/// scored before. For n = 8 box corners the three hypotheses nearly always
+/// converge to the same betas, and this halves the iterations.
+fn gauss_newton<const NC: usize, const P: usize>(
+    w: &DistanceForms<NC, P>,
     rho: &SVector<f64, P>,
     betas: &mut [f64; NC],
     iters: u32,
-) {
-    let mut w = [[[0.0f64; NC]; NC]; P];
-    for (row, wp) in w.iter_mut().enumerate() {
-        for b in 0..NC {
-            for a in 0..b + 1 {
-                let v = l[(row, q_index(a, b))];
-                let v = if a == b { v } else { 0.5 * v };
-                wp[a][b] = v;
-                wp[b][a] = v;
-            }
-        }
-    }
+    done: &[[f64; NC]],
+) -> bool {
     let mut beta = *betas;
     for _ in 0..iters {
-        let mut jtj = [[0.0f64; NC]; NC];
-        let mut jtr = [0.0f64; NC];
-        for (wp, rp) in w.iter().zip(rho.iter()) {
-            let mut wb = [0.0f64; NC];
-            let mut r = -rp;
-            for a in 0..NC {
-                for b in 0..NC {
-                    wb[a] += wp[a][b] * beta[b];
-                }
-                r += beta[a] * wb[a];
-            }
-            // J row = 2 W_p β: JᵀJ += 4 wb wbᵀ, Jᵀr += 2 wb r (lower triangle).
-            for a in 0..NC {
-                jtr[a] += 2.0 * wb[a] * r;
-                for b in 0..a + 1 {
-                    jtj[a][b] += 4.0 * wb[a] * wb[b];
+        if meets_any(&beta, done) {
+            return true;
+        }
+        // J row = 2 W_p β = 2 wb, so JᵀJ = 4 Σ wb wbᵀ and Jᵀr = 2 Σ wb r:
+        // the step (JᵀJ)⁻¹ Jᵀr is half of (Σ wb wbᵀ)⁻¹ Σ wb r (lower
+        // triangle; the factors are powers of two, so this is exact).
+        // Per pair p: wb[.][p] = W_p β and the residual r[p].
+        let mut wb = [[0.0f64; P]; NC];
+        for (wba, wa) in wb.iter_mut().zip(w.iter()) {
+            for (wab, bb) in wa.iter().zip(beta.iter()) {
+                for (x, y) in wba.iter_mut().zip(wab.iter()) {
+                    *x += y * bb;
                 }
             }
         }
-        let Some(step) = solve_spd(&jtj, &jtr) else {
+        let mut r: [f64; P] = array::from_fn(|p| -rho[p]);
+        for (wba, bb) in wb.iter().zip(beta.iter()) {
+            for (rp, x) in r.iter_mut().zip(wba.iter()) {
+                *rp += bb * x;
+            }
+        }
+        let mut wwt = [[0.0f64; NC]; NC];
+        let mut wr = [0.0f64; NC];
+        for p in 0..P {
+            for a in 0..NC {
+                wr[a] += wb[a][p] * r[p];
+                for b in 0..a + 1 {
+                    wwt[a][b] += wb[a][p] * wb[b][p];
+                }
+            }
+        }
+        let Some(step) = solve_spd(&wwt, &wr) else {
             break;
         };
         let (mut big, mut moved) = (0.0f64, 0.0f64);
         for (b, d) in beta.iter_mut().zip(step.iter()) {
+            let d = 0.5 * d;
             *b -= d;
             big = big.max(math::abs(*b));
-            moved = moved.max(math::abs(*d));
+            moved = moved.max(math::abs(d));
         }
         if moved <= GN_STEP_REL_TOL * big {
             break;
         }
     }
     *betas = beta;
+    meets_any(&beta, done)
+}
+
+/// `betas` with the sign that makes its entry of largest magnitude
+/// positive: β and −β give the same pose (step 7).
+fn sign_normalised<const NC: usize>(betas: &[f64; NC]) -> [f64; NC] {
+    let big = betas.iter().fold(
+        0.0f64,
+        |m, b| if math::abs(*b) > math::abs(m) { *b } else { m },
+    );
+    if big < 0.0 {
+        betas.map(|b| -b)
+    } else {
+        *betas
+    }
+}
+
+/// Whether `betas` equal one of the sign-normalised `done`, up to sign, to
+/// [`BETAS_SAME_REL`] of their largest magnitude.
+fn meets_any<const NC: usize>(betas: &[f64; NC], done: &[[f64; NC]]) -> bool {
+    let betas = sign_normalised(betas);
+    let tol = BETAS_SAME_REL * betas.iter().fold(0.0f64, |m, b| m.max(math::abs(*b)));
+    done.iter().any(|d| {
+        d.iter()
+            .zip(betas.iter())
+            .all(|(x, y)| math::abs(x - y) <= tol)
+    })
 }
 
 /// Step 7: camera control points from the betas, the sign that puts the
@@ -961,7 +1023,8 @@ fn hypotheses<const NC: usize, const P: usize, const Q: usize>(
     cfg: &EpnpConfig,
     cands: &mut Candidates,
 ) {
-    let l = l_matrix::<NC, P, Q>(kernel, pairs);
+    let w = distance_forms(kernel, pairs);
+    let l = l_matrix::<NC, P, Q>(&w);
     let rho = rho(&frame.cw, pairs);
     // N = 1, N = 2 and N = 3; with 3 control points (planar) only three
     // distances constrain N = 3, so its linearisation is the first row
@@ -978,25 +1041,20 @@ fn hypotheses<const NC: usize, const P: usize, const Q: usize>(
     let mut done = [[0.0; NC]; 3];
     let mut n_done = 0;
     for mut betas in approx.into_iter().flatten() {
-        gauss_newton(&l, &rho, &mut betas, cfg.gauss_newton_iters);
-        // Sign-normalised: β and −β give the same pose (step 7).
-        let big = betas.iter().fold(
-            0.0f64,
-            |m, b| if math::abs(*b) > math::abs(m) { *b } else { m },
-        );
-        if big < 0.0 {
-            betas = betas.map(|b| -b);
-        }
-        let tol = BETAS_SAME_REL * math::abs(big);
-        if done[..n_done].iter().any(|d| {
-            d.iter()
-                .zip(betas.iter())
-                .all(|(x, y)| math::abs(x - y) <= tol)
-        }) {
+        // A hypothesis that meets one polished before converges to it:
+        // its polish stops there and it is not scored again.
+        if gauss_newton(
+            &w,
+            &rho,
+            &mut betas,
+            cfg.gauss_newton_iters,
+            &done[..n_done],
+        ) {
             continue;
         }
-        done[n_done] = betas;
+        done[n_done] = sign_normalised(&betas);
         n_done += 1;
+        let betas = done[n_done - 1];
         if let Some(pose) = pose_from_betas(kernel, &betas, frame) {
             cands.push(pose, p_obj, uv, k);
         }
@@ -1342,18 +1400,46 @@ mod tests {
         let k = k_linemod();
         let f = choose_control_points(&p).unwrap();
         let kernel = null_space(&accumulate_mtm::<4>(&f, &p, &uv, &k)).unwrap();
-        let l = l_matrix::<4, 6, 10>(&kernel, &PAIRS_4);
+        let w = distance_forms(&kernel, &PAIRS_4);
+        let l = l_matrix::<4, 6, 10>(&w);
         let rho = rho(&f.cw, &PAIRS_4);
         let mut betas = betas_approx_n1(&kernel, &f.cw, &PAIRS_4).unwrap();
         let exact = betas;
+        // The exact betas meet the distance constraints, in both forms:
+        // L β̄ = ρ (eq. 13) and βᵀ W_p β = ρ_p.
+        let bbar = SVector::<f64, 10>::from_fn(|q, _| {
+            let (a, b) = (0..4)
+                .flat_map(|b| (0..=b).map(move |a| (a, b)))
+                .find(|&(a, b)| q_index(a, b) == q)
+                .unwrap();
+            exact[a] * exact[b]
+        });
+        assert!((l * bbar - rho).norm() < 1e-9 * rho.norm());
+        for (p, want) in rho.iter().enumerate() {
+            let q: f64 = (0..4)
+                .flat_map(|a| (0..4).map(move |b| (a, b)))
+                .map(|(a, b)| exact[a] * w[a][b][p] * exact[b])
+                .sum();
+            assert!((q - want).abs() < 1e-9 * want);
+        }
         betas[0] *= 1.05;
         betas[1] = 3.0;
-        gauss_newton(&l, &rho, &mut betas, 10);
+        assert!(!gauss_newton(&w, &rho, &mut betas, 10, &[]));
         // n = 8 corners with perspective: the kernel is 1-dimensional, the N = 1
         // solution is exact and GN returns to it.
         assert!((betas[0].abs() - exact[0].abs()).abs() < 1e-6 * exact[0].abs());
         let pose = pose_from_betas(&kernel, &betas, &f).unwrap();
         assert!(rotation_error_deg(&pose.cam_r_obj, &gt.cam_r_obj) < 1e-6);
+        // A start that meets a polished hypothesis (up to sign) stops there
+        // and is reported; one far from every polished hypothesis is not.
+        let done = [sign_normalised(&betas)];
+        let mut near = betas.map(|b| -b * (1.0 + 1e-6));
+        assert!(gauss_newton(&w, &rho, &mut near, 10, &done));
+        let mut far = exact;
+        far[0] *= 1.05;
+        far[1] = 3.0;
+        let other = [[exact[0].abs() * 2.0, 0.0, 0.0, 0.0]];
+        assert!(!gauss_newton(&w, &rho, &mut far, 10, &other));
     }
 
     #[test]
