@@ -27,6 +27,7 @@ use clap::{ArgGroup, Args};
 use image::RgbImage;
 
 use crate::error::CliError;
+use crate::score::{parent_dir, write_file_atomically};
 
 /// The file name standing for the standard output in `--json -`.
 const STDOUT_ARG: &str = "-";
@@ -151,7 +152,7 @@ pub fn run(args: &PredictArgs, out: &mut dyn Write) -> Result<(), CliError> {
     let json = serde_json::to_string_pretty(&report)
         .map_err(|e| CliError::input(format!("encoding the JSON report: {e}")))?;
     if let Some(p) = json_path {
-        write_atomically(p, format!("{json}\n").as_bytes(), "writing the poses")?;
+        write_file_atomically(p, format!("{json}\n").as_bytes(), "writing the poses")?;
     }
     let text = if args.json.as_deref() == Some(Path::new(STDOUT_ARG)) {
         format!("{json}\n")
@@ -404,32 +405,6 @@ fn check_parent(path: &Path) -> Result<(), CliError> {
     }
 }
 
-/// The folder a path lies in (`.` for a bare name).
-fn parent_dir(path: &Path) -> &Path {
-    match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    }
-}
-
-/// Writes `bytes` to a temporary file beside `path` and renames it over
-/// `path`; on failure the temporary file is removed and `path` untouched.
-fn write_atomically(path: &Path, bytes: &[u8], doing: &'static str) -> Result<(), CliError> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = parent_dir(path).join(format!(".{name}.{}.tmp", std::process::id()));
-    let written = fs::File::create(&tmp)
-        .and_then(|mut f| f.write_all(bytes).and_then(|()| f.sync_all()))
-        .map_err(|e| CliError::io(&tmp, doing, e))
-        .and_then(|()| fs::rename(&tmp, path).map_err(|e| CliError::io(path, doing, e)));
-    if written.is_err() {
-        let _ = fs::remove_file(&tmp);
-    }
-    written
-}
-
 /// Where overlays wait until every image is done: a hidden folder beside
 /// `--out-dir`, removed on drop; without `--out-dir`, files are written
 /// atomically when committed.
@@ -480,7 +455,7 @@ impl Staging {
     /// Moves every overlay to its place.
     fn commit(&self) -> Result<(), CliError> {
         for (path, bytes) in &self.pending {
-            write_atomically(path, bytes, "writing the overlay")?;
+            write_file_atomically(path, bytes, "writing the overlay")?;
         }
         let Some((dir, tmp)) = &self.dirs else {
             return Ok(());

@@ -4,7 +4,7 @@
 //! only looked at, never trained on).
 //!
 //! ```bash
-//! cargo run --release -p bb8-data --example synth_vs_real -- ../shared/data/lmo docs/synth_vs_real.png
+//! cargo run --release -p bb8-data --example synth_vs_real -- <LM-O BOP folder with test/000002/rgb> docs/synth_vs_real.png
 //! ```
 
 use std::path::{Path, PathBuf};

@@ -1,5 +1,5 @@
 //! Tests of the PLY reader and writer: inline fixtures for every feature and
-//! defect, round trips, and the project's real meshes when `shared/` exists.
+//! defect, round trips, and the project's real meshes (the copies bundled in the repository).
 
 use std::path::{Path, PathBuf};
 
@@ -412,22 +412,18 @@ fn texture_file_is_sampled_into_vertex_colours() {
     assert!(read_ply_with(&path, &ignore).unwrap().colors_rgb.is_none());
 }
 
-/// The shared data folder, or `None` with a note (a fresh clone has none).
-fn shared(sub: &str) -> Option<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data")
-        .join(sub);
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        println!("skipped: {} is absent", dir.display());
-        None
-    }
+/// A folder of the repository (the bundled copies of the LM-O models and
+/// the extra meshes, so these tests run on a fresh clone).
+fn repo(sub: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .join(sub)
 }
 
 #[test]
 fn lmo_models_ascii_and_eval_binary() {
-    let Some(dir) = shared("lmo") else { return };
+    let models = repo("assets/lmo/models");
+    let models_eval = repo("testdata/lmo/models_eval");
     // (id, vertices, faces) from the headers.
     let counts = [
         (1, 5841, 11678),
@@ -439,12 +435,11 @@ fn lmo_models_ascii_and_eval_binary() {
         (11, 7479, 14954),
         (12, 15972, 31952),
     ];
-    let info: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join("models/models_info.json")).unwrap(),
-    )
-    .unwrap();
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(models.join("models_info.json")).unwrap())
+            .unwrap();
     for (id, nv, nf) in counts {
-        let m = read_ply(dir.join(format!("models/obj_{id:06}.ply"))).unwrap();
+        let m = read_ply(models.join(format!("obj_{id:06}.ply"))).unwrap();
         assert_eq!((m.vertex_count(), m.triangle_count()), (nv, nf), "obj {id}");
         assert!(m.normals.is_some() && m.colors_rgb.is_some());
         // The tight box matches models_info.json (stored to ~1e-6 mm).
@@ -456,7 +451,7 @@ fn lmo_models_ascii_and_eval_binary() {
             assert!((b.min_mm[a] - min).abs() < 1e-3, "obj {id} min_{key}");
             assert!((b.size_mm()[a] - size).abs() < 1e-3, "obj {id} size_{key}");
         }
-        let eval = read_ply(dir.join(format!("models_eval/obj_{id:06}.ply"))).unwrap();
+        let eval = read_ply(models_eval.join(format!("obj_{id:06}.ply"))).unwrap();
         assert!(eval.normals.is_none() && eval.colors_rgb.is_none());
         let eb = eval.bbox_mm().unwrap();
         assert!((eb.diagonal_mm() - b.diagonal_mm()).abs() < 0.02 * b.diagonal_mm());
@@ -468,7 +463,7 @@ fn lmo_models_ascii_and_eval_binary() {
 
 #[test]
 fn extra_meshes_and_their_textures() {
-    let Some(dir) = shared("meshes") else { return };
+    let dir = repo("assets/meshes");
     for (name, nv, nf) in [("bunny", 1839, 3674), ("teapot", 792, 992)] {
         let m = read_ply(dir.join(format!("{name}.ply"))).unwrap();
         assert_eq!((m.vertex_count(), m.triangle_count()), (nv, nf), "{name}");
