@@ -77,6 +77,12 @@ pub struct TrainArgs {
     /// when other programs shared the cores
     #[arg(long, default_value_t = 1)]
     threads: usize,
+    /// Train only these nets of the set, comma-separated (e.g. coarse,fine or corners), into
+    /// the checkpoint folder, and write no weights file. Runs with the same options and
+    /// different --only lists can share the cores side by side; a last run without --only
+    /// writes the set from their finished checkpoints
+    #[arg(long, value_delimiter = ',', value_name = "NETS")]
+    only: Option<Vec<String>>,
 }
 
 /// Environment variable that sizes rayon's global pool (read once, at its first use).
@@ -166,17 +172,22 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
                 .clone()
                 .unwrap_or_else(|| args.out.with_extension("ckpt")),
         ),
+        only: args.only.clone(),
     };
     let outcome = train_all(&gen, &mut meta, &plan, &args.out)
         .map_err(|e| CliError::input(format!("training: {e}")))?;
     let w = |e| CliError::io("<stdout>", "writing the summary", e);
-    writeln!(out, "net                 steps   seconds   final loss").map_err(w)?;
+    writeln!(
+        out,
+        "net                 steps   seconds   final loss   (seconds over all resumed parts)"
+    )
+    .map_err(w)?;
     for (k, r) in &outcome.reports {
         writeln!(
             out,
             "{k:<18} {:>6} {:>9.1} {:>12.5}",
             r.steps_run + r.resumed_from,
-            r.seconds,
+            r.total_seconds,
             r.final_loss
         )
         .map_err(w)?;
@@ -184,5 +195,23 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
     for (id, v) in &outcome.val_proj5 {
         writeln!(out, "object {id}: {:.1} % of held-out synthetic windows within 5 px (mean corner error, ground-truth centre)", 100.0 * v).map_err(w)?;
     }
-    writeln!(out, "wrote {}", args.out.display()).map_err(w)
+    if outcome.wrote {
+        writeln!(out, "wrote {}", args.out.display()).map_err(w)
+    } else {
+        writeln!(
+            out,
+            "trained {} into {}; run again without --only to write {}",
+            outcome
+                .reports
+                .keys()
+                .cloned()
+                .collect::<Vec<_>>()
+                .join(", "),
+            plan.checkpoint_dir
+                .as_deref()
+                .map_or_else(String::new, |d| d.display().to_string()),
+            args.out.display()
+        )
+        .map_err(w)
+    }
 }

@@ -14,8 +14,23 @@ use crate::optim::AdamW;
 const STEP_KEY: &str = "bb8.train.step";
 /// Metadata key for the training config, to refuse resuming a different run.
 const CONFIG_KEY: &str = "bb8.train.config";
+/// Metadata key for the wall time spent training so far \[s\], over all resumes.
+const SECONDS_KEY: &str = "bb8.train.seconds";
+/// Metadata key for the smoothed training loss at the checkpoint.
+const LOSS_KEY: &str = "bb8.train.loss";
 /// Prefix of optimiser-state tensors.
 const OPT_PREFIX: &str = "__opt__.";
+
+/// Where a run stood when its checkpoint was written.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    /// Optimiser steps taken.
+    pub step: u64,
+    /// Wall time spent training, summed over every resumed part \[s\].
+    pub seconds: f64,
+    /// Smoothed training loss (NaN before the first step).
+    pub loss: f64,
+}
 
 /// A checkpoint file for one net.
 #[derive(Debug, Clone)]
@@ -39,8 +54,17 @@ impl Checkpoint {
         self.path.exists()
     }
 
-    /// Saves `vars`, the optimiser state and `config_json` (temporary file, then rename).
-    pub fn save(&self, vars: &VarMap, opt: &AdamW, config_json: &str) -> candle_core::Result<()> {
+    /// Saves `vars`, the optimiser state (with its step), `config_json`, the
+    /// training time so far `seconds` \[s\] and the smoothed `loss`
+    /// (temporary file, then rename).
+    pub fn save(
+        &self,
+        vars: &VarMap,
+        opt: &AdamW,
+        config_json: &str,
+        seconds: f64,
+        loss: f64,
+    ) -> candle_core::Result<()> {
         let mut tensors: Vec<(String, Tensor)> = Vec::new();
         {
             let data = vars
@@ -58,6 +82,8 @@ impl Checkpoint {
         let mut meta = HashMap::new();
         meta.insert(STEP_KEY.to_string(), opt.step.to_string());
         meta.insert(CONFIG_KEY.to_string(), config_json.to_string());
+        meta.insert(SECONDS_KEY.to_string(), seconds.to_string());
+        meta.insert(LOSS_KEY.to_string(), loss.to_string());
         let bytes =
             safetensors::serialize(tensors.iter().map(|(n, t)| (n.as_str(), t)), Some(meta))
                 .map_err(|e| candle_core::Error::msg(format!("{}: {e}", self.path.display())))?;
@@ -73,14 +99,15 @@ impl Checkpoint {
     }
 
     /// Loads a checkpoint into `vars` (which must already hold every variable,
-    /// as after building the net) and `opt`; returns the step. Refuses a
-    /// checkpoint written for another config.
+    /// as after building the net) and `opt`; returns where the run stood.
+    /// Refuses a checkpoint written for another config. Checkpoints without
+    /// time and loss (older files) resume with 0 s and a NaN loss.
     pub fn load(
         &self,
         vars: &VarMap,
         opt: &mut AdamW,
         config_json: &str,
-    ) -> candle_core::Result<u64> {
+    ) -> candle_core::Result<Progress> {
         let bytes = std::fs::read(&self.path)
             .map_err(|e| candle_core::Error::msg(format!("{}: {e}", self.path.display())))?;
         let bad =
@@ -123,6 +150,19 @@ impl Checkpoint {
             }
         }
         opt.load_state(&opt_state, step)?;
-        Ok(step)
+        let number = |key: &str, default: f64| -> f64 {
+            meta.get(key)
+                .and_then(|s| s.parse::<f64>().ok())
+                .unwrap_or(default)
+        };
+        let seconds = number(SECONDS_KEY, 0.0);
+        if !(seconds.is_finite() && seconds >= 0.0) {
+            return Err(bad(format!("training time {seconds} s is not a duration")));
+        }
+        Ok(Progress {
+            step,
+            seconds,
+            loss: number(LOSS_KEY, f64::NAN),
+        })
     }
 }

@@ -49,6 +49,12 @@ pub struct TrainPlan {
     pub val_samples: usize,
     /// Folder for checkpoints (resume); `None`: no checkpoints.
     pub checkpoint_dir: Option<PathBuf>,
+    /// Train only these nets (keys of the weights set, e.g. `coarse`,
+    /// `corners`, `refiner_mask.1`) and write no weights file: several
+    /// processes can then train the nets of one set side by side into the
+    /// same checkpoint folder, and a last run without `only` writes the set
+    /// from the finished checkpoints. `None`: every net, then the file.
+    pub only: Option<Vec<String>>,
 }
 
 /// Steps for each net.
@@ -76,6 +82,8 @@ pub struct TrainOutcome {
     /// Share of held-out synthetic windows (ground-truth centre, as Table 1)
     /// whose mean corner error is below 5 image px, per object id.
     pub val_proj5: BTreeMap<u32, f64>,
+    /// Whether the weights file was written (not with [`TrainPlan::only`]).
+    pub wrote: bool,
 }
 
 fn handling(s: &Symmetry) -> SymmetryHandling {
@@ -185,7 +193,21 @@ pub fn train_all(
     let perturb = Perturbation::default();
     let meshes = crate::meshes::render_meshes(gen)?;
     let keys: Vec<String> = meta.nets.keys().cloned().collect();
+    if let Some(only) = &plan.only {
+        if plan.checkpoint_dir.is_none() {
+            candle_core::bail!("training only some nets needs a checkpoint folder to keep them");
+        }
+        if let Some(unknown) = only.iter().find(|k| !meta.nets.contains_key(*k)) {
+            candle_core::bail!(
+                "this set has no net `{unknown}`; its nets are {}",
+                keys.join(", ")
+            );
+        }
+    }
     for key in keys {
+        if plan.only.as_ref().is_some_and(|o| !o.contains(&key)) {
+            continue;
+        }
         let cfg = meta.nets[&key].clone();
         let vm = VarMap::new();
         let net = build_net_for_training(&vm, &cfg)
@@ -297,13 +319,20 @@ pub fn train_all(
         reports.insert(key.clone(), report);
         vms.insert(key, vm);
     }
+    if plan.only.is_some() {
+        return Ok(TrainOutcome {
+            reports,
+            val_proj5,
+            wrote: false,
+        });
+    }
     meta.provenance = json!({
         "data": "synthetic renders of the object meshes on bundled background photos (bb8-data synth)",
         "seed": plan.seed,
         "batch": plan.batch,
         "lr": plan.lr,
         "steps": reports.iter().map(|(k, r)| (k.clone(), json!(r.steps_run + r.resumed_from))).collect::<serde_json::Map<_, _>>(),
-        "train_seconds": reports.iter().map(|(k, r)| (k.clone(), json!(r.seconds))).collect::<serde_json::Map<_, _>>(),
+        "train_seconds": reports.iter().map(|(k, r)| (k.clone(), json!(r.total_seconds))).collect::<serde_json::Map<_, _>>(),
         "final_loss": reports.iter().map(|(k, r)| (k.clone(), json!(r.final_loss))).collect::<serde_json::Map<_, _>>(),
         "validation": {"synthetic_mean_corner_error_below_5px_gt_centre": val_proj5.iter().map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>()},
     });
@@ -314,7 +343,11 @@ pub fn train_all(
         .collect::<Result<BTreeMap<_, _>>>()?;
     write_weights(out, meta, &folded, &meshes, StoreDtype::F16)
         .map_err(|e| candle_core::Error::msg(e.to_string()))?;
-    Ok(TrainOutcome { reports, val_proj5 })
+    Ok(TrainOutcome {
+        reports,
+        val_proj5,
+        wrote: true,
+    })
 }
 
 fn hash(s: &str) -> u64 {

@@ -13,13 +13,16 @@ use candle_core::{Result, Tensor};
 use candle_nn::VarMap;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use crate::checkpoint::Checkpoint;
+use crate::checkpoint::{Checkpoint, Progress};
 use crate::optim::{AdamW, AdamWParams, CosineSchedule};
 
 /// Batches waiting in the queue between the synthesis thread and the trainer.
 const PREFETCH_BATCHES: usize = 3;
 /// Smoothing of the displayed loss (exponential moving average weight).
 const LOSS_EMA: f64 = 0.05;
+/// When stderr is not a terminal (a run under `nohup`, CI), one progress line
+/// is printed every this many steps instead of the bar.
+pub const LOG_EVERY_STEPS: u64 = 100;
 
 /// One training batch: the net input and what the loss compares it with.
 #[derive(Debug, Clone)]
@@ -54,10 +57,13 @@ pub struct LoopReport {
     pub steps_run: u64,
     /// The step the run resumed from (0 for a fresh run).
     pub resumed_from: u64,
-    /// Smoothed training loss at the end.
+    /// Smoothed training loss at the end (restored from the checkpoint
+    /// when this call had no step left to take).
     pub final_loss: f64,
     /// Wall time of this call \[s\].
     pub seconds: f64,
+    /// Wall time of the whole run, this call and every resumed part before it \[s\].
+    pub total_seconds: f64,
 }
 
 /// Trains the variables in `vars` by minimising `loss(batch)` over batches
@@ -86,13 +92,20 @@ where
         v
     };
     let mut opt = AdamW::new(&named, cfg.adamw)?;
-    let start = match checkpoint {
+    let restored = match checkpoint {
         Some(c) if c.exists() => c.load(vars, &mut opt, config_json)?,
-        _ => 0,
+        _ => Progress {
+            step: 0,
+            seconds: 0.0,
+            loss: f64::NAN,
+        },
     };
+    let start = restored.step;
     let t0 = Instant::now();
+    let seconds_so_far = || restored.seconds + t0.elapsed().as_secs_f64();
     let bar = progress_bar(&cfg.name, cfg.steps, start);
-    let mut ema = f64::NAN;
+    let log_lines = bar.is_hidden() && !cfg!(test);
+    let mut ema = restored.loss;
     let result = std::thread::scope(|scope| -> Result<()> {
         let (tx, rx) = sync_channel::<Result<Batch>>(PREFETCH_BATCHES);
         let make = &make_batch;
@@ -122,9 +135,20 @@ where
             };
             bar.set_position(step + 1);
             bar.set_message(format!("loss {ema:.5} lr {:.2e}", opt.params.lr));
+            if log_lines && (step + 1) % LOG_EVERY_STEPS == 0 {
+                let per_step = t0.elapsed().as_secs_f64() / (step + 1 - start) as f64;
+                eprintln!(
+                    "{} {}/{} loss {ema:.5} lr {:.2e} {per_step:.3} s/step eta {:.0} min",
+                    cfg.name,
+                    step + 1,
+                    cfg.steps,
+                    opt.params.lr,
+                    per_step * (cfg.steps - step - 1) as f64 / 60.0
+                );
+            }
             if let Some(c) = checkpoint {
                 if cfg.checkpoint_every > 0 && (step + 1) % cfg.checkpoint_every == 0 {
-                    c.save(vars, &opt, config_json)?;
+                    c.save(vars, &opt, config_json, seconds_so_far(), ema)?;
                 }
             }
         }
@@ -132,14 +156,23 @@ where
     });
     bar.finish_and_clear();
     result?;
+    // A run with no step left (resumed from a finished checkpoint) adds no time.
+    let total_seconds = if start < cfg.steps {
+        seconds_so_far()
+    } else {
+        restored.seconds
+    };
     if let Some(c) = checkpoint {
-        c.save(vars, &opt, config_json)?;
+        if start < cfg.steps {
+            c.save(vars, &opt, config_json, total_seconds, ema)?;
+        }
     }
     Ok(LoopReport {
         steps_run: cfg.steps.saturating_sub(start),
         resumed_from: start,
         final_loss: ema,
-        seconds: t0.elapsed().as_secs_f64(),
+        seconds: total_seconds - restored.seconds,
+        total_seconds,
     })
 }
 

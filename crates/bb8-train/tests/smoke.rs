@@ -49,9 +49,25 @@ fn every_net_trains_and_the_file_loads() {
         refiners: true,
         val_samples: 2,
         checkpoint_dir: Some(dir.join("ckpt")),
+        only: Some(vec!["coarse".into(), "fine".into()]),
     };
     let out = dir.join("glue.safetensors");
+    // Part of the set first (as a second process would), no file written.
+    let part = train_all(&gen, &mut meta, &plan, &out).unwrap();
+    assert!(!part.wrote && !out.exists());
+    assert_eq!(part.reports.keys().collect::<Vec<_>>(), ["coarse", "fine"]);
+    let unknown = TrainPlan {
+        only: Some(vec!["corner".into()]),
+        ..plan.clone()
+    };
+    let e = train_all(&gen, &mut meta, &unknown, &out).unwrap_err();
+    assert!(e.to_string().contains("no net `corner`"), "{e}");
+    // The rest, then the file: the segmentation nets come from their checkpoints.
+    let plan = TrainPlan { only: None, ..plan };
     let outcome = train_all(&gen, &mut meta, &plan, &out).unwrap();
+    assert!(outcome.wrote);
+    assert_eq!(outcome.reports["coarse"].steps_run, 0);
+    assert_eq!(outcome.reports["corners"].steps_run, 3);
     let keys: Vec<&str> = outcome.reports.keys().map(String::as_str).collect();
     assert_eq!(
         keys,
@@ -75,5 +91,10 @@ fn every_net_trains_and_the_file_loads() {
     // Resuming from the checkpoints runs no further steps.
     let again = train_all(&gen, &mut meta, &plan, &out).unwrap();
     assert!(again.reports.values().all(|r| r.steps_run == 0));
+    // ... and reports the time and loss the checkpoints recorded.
+    for (k, r) in &again.reports {
+        assert!(r.final_loss.is_finite(), "{k}: {r:?}");
+        assert!(r.total_seconds >= outcome.reports[k].total_seconds, "{k}: {r:?}");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
