@@ -46,6 +46,11 @@ use crate::score;
 /// The 2D-projection threshold of Table 1 \[px\] (paper §4.1).
 pub const PROJ_THRESHOLD_PX: f64 = 5.0;
 
+/// A looser 2D-projection threshold \[px\], our addition to Table 1 (as
+/// `bb8 eval`'s @15px, `bb8_core::metrics::PROJ_THRESHOLDS_PX`): it still
+/// tells methods apart where nets are too weakly trained for 5 px.
+pub const PROJ_LOOSE_THRESHOLD_PX: f64 = 15.0;
+
 /// Frames whose object is less visible than this are not used: BOP's
 /// `visib_gt_min` default (bop_toolkit `eval_calc_errors.py`, 0.1).
 pub const MIN_VISIB_FRACT: f64 = 0.1;
@@ -269,23 +274,120 @@ impl EvalObject {
     }
 }
 
-/// Counts of correct poses of one object for each method.
-#[derive(Debug, Clone, Copy, Default)]
-struct Counts {
-    frames: usize,
-    direct: usize,
-    bb: usize,
-    mask: usize,
-    color: usize,
-    nosym: usize,
+/// A column of the tables: how a pose was obtained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Method {
+    /// The window net regressing the pose.
+    Direct,
+    /// Box corners + EPnP.
+    Bb,
+    /// BB refined with a mask rendering.
+    Mask,
+    /// BB refined with a colour rendering.
+    Color,
+    /// BB of the set trained without symmetry handling.
+    NoSym,
 }
 
-fn pct(n: usize, of: usize) -> String {
-    if of == 0 {
-        "-".into()
-    } else {
-        format!("{:.1}", 100.0 * n as f64 / of as f64)
+impl Method {
+    /// The columns of the main tables, in order.
+    const TABLE1: [Method; 4] = [Method::Direct, Method::Bb, Method::Mask, Method::Color];
+
+    /// The name in the progress line.
+    fn label(self) -> &'static str {
+        match self {
+            Method::Direct => "Direct",
+            Method::Bb => "BB",
+            Method::Mask => "Mask Ref.",
+            Method::Color => "RGB Ref.",
+            Method::NoSym => "BB without symmetry handling",
+        }
     }
+}
+
+/// Every frame's 2D-projection error \[px\] of one object, per method that
+/// ran on it (infinite where the method gave no pose).
+#[derive(Debug, Clone, Default)]
+struct ObjectErrors {
+    frames: usize,
+    px: BTreeMap<Method, Vec<f64>>,
+}
+
+impl ObjectErrors {
+    fn push(&mut self, method: Method, error_px: f64) {
+        self.px.entry(method).or_default().push(error_px);
+    }
+
+    /// The errors \[px\] of `method`; empty when it did not run.
+    fn of(&self, method: Method) -> &[f64] {
+        self.px.get(&method).map_or(&[], Vec::as_slice)
+    }
+}
+
+/// A statistic of a method's per-frame errors: one table each.
+#[derive(Debug, Clone, Copy)]
+enum Stat {
+    /// The share \[%\] of frames with an error below the threshold \[px\].
+    Within(f64),
+    /// The median error \[px\].
+    Median,
+}
+
+/// The share \[%\] of `errors_px` below `threshold_px`; `None` when empty.
+fn rate_within_pct(errors_px: &[f64], threshold_px: f64) -> Option<f64> {
+    if errors_px.is_empty() {
+        return None;
+    }
+    let n = errors_px.iter().filter(|e| **e < threshold_px).count();
+    Some(100.0 * n as f64 / errors_px.len() as f64)
+}
+
+/// The median of `errors_px` \[px\]; `None` when empty. For an even count,
+/// the mean of the two middle errors. NaN counts as infinite (no pose), so
+/// the median is infinite when at least half the errors are.
+fn median_px(errors_px: &[f64]) -> Option<f64> {
+    let mut v: Vec<f64> = errors_px
+        .iter()
+        .map(|e| if e.is_nan() { f64::INFINITY } else { *e })
+        .collect();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    let hi = *v.get(n / 2)?;
+    if n % 2 == 1 {
+        return Some(hi);
+    }
+    let lo = v[n / 2 - 1];
+    Some(if hi.is_infinite() {
+        hi
+    } else {
+        0.5 * (lo + hi)
+    })
+}
+
+/// The table cell of `stat` over `errors_px`: one decimal, "inf" for an
+/// infinite median, "-" when there are no errors.
+fn stat_cell(errors_px: &[f64], stat: Stat) -> String {
+    let v = match stat {
+        Stat::Within(t) => rate_within_pct(errors_px, t),
+        Stat::Median => median_px(errors_px),
+    };
+    match v {
+        None => "-".into(),
+        Some(x) if x.is_infinite() => "inf".into(),
+        Some(x) => format!("{x:.1}"),
+    }
+}
+
+/// The progress line's summary of one method: `BB 0.0 % @5px, 33.3 %
+/// @15px, median 21.4 px`.
+fn progress_summary(method: Method, errors_px: &[f64]) -> String {
+    format!(
+        "{} {} % @{PROJ_THRESHOLD_PX}px, {} % @{PROJ_LOOSE_THRESHOLD_PX}px, median {} px",
+        method.label(),
+        stat_cell(errors_px, Stat::Within(PROJ_THRESHOLD_PX)),
+        stat_cell(errors_px, Stat::Within(PROJ_LOOSE_THRESHOLD_PX)),
+        stat_cell(errors_px, Stat::Median),
+    )
 }
 
 /// Runs `bb8 table1`.
@@ -352,12 +454,12 @@ pub fn run(args: &Table1Args, out: &mut dyn Write) -> Result<(), CliError> {
     let k = cfg.k;
     let gen = SceneGenerator::new(objects, occluders, backgrounds, cfg).map_err(CliError::input)?;
 
-    let mut counts: BTreeMap<u32, Counts> = BTreeMap::new();
+    let mut errors: BTreeMap<u32, ObjectErrors> = BTreeMap::new();
     let mut skipped = 0usize;
     let w = |e| CliError::io("<stdout>", "writing progress", e);
     for (oi, &obj_id) in ids.iter().enumerate() {
         let eo = &eval_objects[&obj_id];
-        let c = counts.entry(obj_id).or_default();
+        let e = errors.entry(obj_id).or_default();
         for i in 0..args.samples as u64 {
             let frame = gen
                 .frame(args.seed, oi as u64 * args.samples as u64 + i, &[oi])
@@ -379,51 +481,74 @@ pub fn run(args: &Table1Args, out: &mut dyn Write) -> Result<(), CliError> {
             };
             let image = ImageRgb8::new(&frame.rgb, gen.config().width, gen.config().height)
                 .map_err(|e| CliError::input(format!("synthetic frame: {e}")))?;
-            let ok = |p: Option<ObjToCam>| {
-                p.is_some_and(|p| eo.proj_px(&p, &inst.pose, &k) < PROJ_THRESHOLD_PX)
-            };
-            c.frames += 1;
-            c.bb += usize::from(ok(bb_pose(&a.bb, &image, &k, obj_id, box_px, None)?));
-            if a.bb.can_refine(obj_id, RefineKind::Mask) {
-                let p = bb_pose(&a.bb, &image, &k, obj_id, box_px, Some(RefineKind::Mask))?;
-                c.mask += usize::from(ok(p));
-            }
-            if a.bb.can_refine(obj_id, RefineKind::Color) {
-                let p = bb_pose(&a.bb, &image, &k, obj_id, box_px, Some(RefineKind::Color))?;
-                c.color += usize::from(ok(p));
+            // No pose is an infinite error: it is never within a threshold.
+            let px =
+                |p: Option<ObjToCam>| p.map_or(f64::INFINITY, |p| eo.proj_px(&p, &inst.pose, &k));
+            e.frames += 1;
+            e.push(
+                Method::Bb,
+                px(bb_pose(&a.bb, &image, &k, obj_id, box_px, None)?),
+            );
+            for (method, kind) in [
+                (Method::Mask, RefineKind::Mask),
+                (Method::Color, RefineKind::Color),
+            ] {
+                if a.bb.can_refine(obj_id, kind) {
+                    let p = bb_pose(&a.bb, &image, &k, obj_id, box_px, Some(kind))?;
+                    e.push(method, px(p));
+                }
             }
             if let Some(d) = &a.direct {
-                c.direct += usize::from(ok(d.pose(&image, &k, obj_id, &box_px)?));
+                e.push(Method::Direct, px(d.pose(&image, &k, obj_id, &box_px)?));
             }
             if let (Some(b), true) = (&b, nosym_ids.contains(&obj_id)) {
-                c.nosym += usize::from(ok(bb_pose(&b.bb, &image, &k, obj_id, box_px, None)?));
+                let p = bb_pose(&b.bb, &image, &k, obj_id, box_px, None)?;
+                e.push(Method::NoSym, px(p));
             }
         }
+        let summaries: Vec<String> = Method::TABLE1
+            .iter()
+            .chain(&[Method::NoSym])
+            .filter(|m| e.px.contains_key(m))
+            .map(|m| progress_summary(*m, e.of(*m)))
+            .collect();
         writeln!(
             out,
-            "object {obj_id} ({}): {} frames, BB {} %{}",
+            "object {obj_id} ({}): {} frames; {}",
             object_name(obj_id),
-            c.frames,
-            pct(c.bb, c.frames),
-            if a.direct.is_some() {
-                format!(", Direct {} %", pct(c.direct, c.frames))
-            } else {
-                String::new()
-            }
+            e.frames,
+            summaries.join("; ")
         )
         .map_err(w)?;
     }
-    let md = markdown(args, &a, b.as_ref(), &counts, &nosym_ids, skipped);
+    let md = markdown(args, &a, b.as_ref(), &errors, &nosym_ids, skipped);
     score::write_file_atomically(&args.out, md.as_bytes(), "writing the table")?;
     writeln!(out, "table written to {}", args.out.display()).map_err(w)
 }
 
-/// The markdown document: how it was made, Table 1 and the ablation.
+/// The tables of the markdown document, one per statistic: title, statistic,
+/// and the unit of its cells.
+const TABLES: [(&str, Stat, &str); 3] = [
+    (
+        "Poses within 5 px (the paper's Table 1)",
+        Stat::Within(PROJ_THRESHOLD_PX),
+        "%",
+    ),
+    (
+        "Poses within 15 px",
+        Stat::Within(PROJ_LOOSE_THRESHOLD_PX),
+        "%",
+    ),
+    ("Median 2D projection error", Stat::Median, "px"),
+];
+
+/// The markdown document: how it was made, Table 1 at 5 px and 15 px and
+/// the median errors, and the ablation likewise.
 fn markdown(
     args: &Table1Args,
     a: &Loaded,
     b: Option<&Loaded>,
-    counts: &BTreeMap<u32, Counts>,
+    errors: &BTreeMap<u32, ObjectErrors>,
     nosym_ids: &[u32],
     skipped: usize,
 ) -> String {
@@ -436,9 +561,16 @@ fn markdown(
          generator (LM-O camera, bundled background photos, occluders, noise) with seed {} \
          (training seed: {}); {} frames with the object less than {:.0} % visible were left out. \
          Every method gets the ground-truth 2D box of the visible object (the paper's 'ground truth \
-         2D object center'). A pose is correct when its mean 2D projection error over the model's \
-         vertices is below {PROJ_THRESHOLD_PX} px; for symmetric objects the smallest error over \
-         the BOP symmetries counts.\n\n",
+         2D object center'). The error of a pose is its mean 2D projection error over the model's \
+         vertices \\[px\\]; for symmetric objects the smallest error over the BOP symmetries \
+         counts, and a method that gives no pose (or puts the model behind the camera) has an \
+         infinite error.\n\n\
+         The first table is the paper's metric: the share of poses with an error below \
+         {PROJ_THRESHOLD_PX} px. The next two are our additions, to tell methods apart while the \
+         nets are too weakly trained for 5 px: the share below {PROJ_LOOSE_THRESHOLD_PX} px (as \
+         `bb8 eval`'s @15px), and the median error over the frames ('inf' when at least half of \
+         them have no pose). The row 'all (pooled)' takes every object's frames together, so its \
+         rates are the mean over objects weighted by their frames.\n\n",
         a.path.display(),
         b.map_or(String::new(), |b| format!(", without symmetry handling `{}`", b.path.display())),
         args.samples,
@@ -447,39 +579,58 @@ fn markdown(
         skipped,
         100.0 * MIN_VISIB_FRACT,
     ));
-    md.push_str(
-        "| object | frames | Direct | BB | Mask Ref. | RGB Ref. |\n|---|---|---|---|---|---|\n",
-    );
-    let mut tot = Counts::default();
     // A column is shown for the objects that have its net; "all" only when
     // every object has it.
-    let has = |id: u32, kind: RefineKind| a.bb.can_refine(id, kind);
-    let all_have = |kind: RefineKind| counts.keys().all(|id| has(*id, kind));
-    let cell = |shown: bool, n: usize, of: usize| if shown { pct(n, of) } else { "-".into() };
-    for (id, c) in counts {
-        tot.frames += c.frames;
-        tot.bb += c.bb;
-        tot.direct += c.direct;
-        tot.mask += c.mask;
-        tot.color += c.color;
+    let has = |id: u32, m: Method| match m {
+        Method::Direct => a.direct.is_some(),
+        Method::Bb => true,
+        Method::Mask => a.bb.can_refine(id, RefineKind::Mask),
+        Method::Color => a.bb.can_refine(id, RefineKind::Color),
+        Method::NoSym => nosym_ids.contains(&id),
+    };
+    let frames = |ids: &[u32]| -> usize {
+        ids.iter()
+            .filter_map(|id| errors.get(id))
+            .map(|e| e.frames)
+            .sum()
+    };
+    let pooled = |ids: &[u32], m: Method| -> Vec<f64> {
+        if !ids.iter().all(|id| has(*id, m)) {
+            return Vec::new();
+        }
+        ids.iter()
+            .filter_map(|id| errors.get(id))
+            .flat_map(|e| e.of(m).iter().copied())
+            .collect()
+    };
+    let ids: Vec<u32> = errors.keys().copied().collect();
+    for (title, stat, unit) in TABLES {
+        md.push_str(&format!("## {title} \\[{unit}\\]\n\n"));
+        md.push_str(
+            "| object | frames | Direct | BB | Mask Ref. | RGB Ref. |\n|---|---|---|---|---|---|\n",
+        );
+        for (id, e) in errors {
+            let cells: Vec<String> = Method::TABLE1
+                .iter()
+                .map(|m| stat_cell(e.of(*m), stat))
+                .collect();
+            md.push_str(&format!(
+                "| {} ({id}) | {} | {} |\n",
+                object_name(*id),
+                e.frames,
+                cells.join(" | ")
+            ));
+        }
+        let cells: Vec<String> = Method::TABLE1
+            .iter()
+            .map(|m| stat_cell(&pooled(&ids, *m), stat))
+            .collect();
         md.push_str(&format!(
-            "| {} ({id}) | {} | {} | {} | {} | {} |\n",
-            object_name(*id),
-            c.frames,
-            cell(a.direct.is_some(), c.direct, c.frames),
-            pct(c.bb, c.frames),
-            cell(has(*id, RefineKind::Mask), c.mask, c.frames),
-            cell(has(*id, RefineKind::Color), c.color, c.frames),
+            "| all (pooled) | {} | {} |\n\n",
+            frames(&ids),
+            cells.join(" | ")
         ));
     }
-    md.push_str(&format!(
-        "| all | {} | {} | {} | {} | {} |\n\n",
-        tot.frames,
-        cell(a.direct.is_some(), tot.direct, tot.frames),
-        pct(tot.bb, tot.frames),
-        cell(all_have(RefineKind::Mask), tot.mask, tot.frames),
-        cell(all_have(RefineKind::Color), tot.color, tot.frames),
-    ));
     if a.direct.is_none() {
         md.push_str("'Direct': the weights have no Direct head (train with `--direct-steps`).\n");
     }
@@ -494,20 +645,42 @@ fn markdown(
             "Not measured: give `--weights-nosym` (a set trained with `--no-symmetry-handling`) \
              that knows the symmetric objects of `--weights`.\n",
         );
-    } else {
-        md.push_str("| object | frames | BB with | BB without |\n|---|---|---|---|\n");
-        for id in nosym_ids {
-            if let Some(c) = counts.get(id) {
-                md.push_str(&format!(
-                    "| {} ({id}) | {} | {} | {} |\n",
-                    object_name(*id),
-                    c.frames,
-                    pct(c.bb, c.frames),
-                    pct(c.nosym, c.frames)
-                ));
-            }
+        return md;
+    }
+    md.push_str(&format!(
+        "BB of `--weights` (with) and of `--weights-nosym` (without symmetry handling) on the same \
+         frames: the share of poses within {PROJ_THRESHOLD_PX} px and {PROJ_LOOSE_THRESHOLD_PX} px \
+         \\[%\\], and the median error \\[px\\].\n\n"
+    ));
+    md.push_str(
+        "| object | frames | with, 5 px | without, 5 px | with, 15 px | without, 15 px \
+         | with, median px | without, median px |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    let ablation_cells = |with: &[f64], without: &[f64]| -> String {
+        TABLES
+            .iter()
+            .flat_map(|(_, stat, _)| [stat_cell(with, *stat), stat_cell(without, *stat)])
+            .collect::<Vec<_>>()
+            .join(" | ")
+    };
+    for id in nosym_ids {
+        if let Some(e) = errors.get(id) {
+            md.push_str(&format!(
+                "| {} ({id}) | {} | {} |\n",
+                object_name(*id),
+                e.frames,
+                ablation_cells(e.of(Method::Bb), e.of(Method::NoSym))
+            ));
         }
     }
+    md.push_str(&format!(
+        "| all (pooled) | {} | {} |\n",
+        frames(nosym_ids),
+        ablation_cells(
+            &pooled(nosym_ids, Method::Bb),
+            &pooled(nosym_ids, Method::NoSym)
+        )
+    ));
     md
 }
 
@@ -536,7 +709,48 @@ mod tests {
             symmetries: vec![ObjToCam::identity(), flip],
         };
         assert!(sym.proj_px(&est, &gt, &k) < 1e-9);
-        assert_eq!(pct(1, 3), "33.3");
-        assert_eq!(pct(0, 0), "-");
+    }
+
+    #[test]
+    fn median_of_odd_and_even_counts() {
+        assert_eq!(median_px(&[]), None);
+        assert_eq!(median_px(&[7.0]), Some(7.0));
+        assert_eq!(median_px(&[3.0, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median_px(&[4.0, 1.0, 3.0, 2.0]), Some(2.5));
+    }
+
+    #[test]
+    fn median_counts_no_pose_as_infinite() {
+        let inf = f64::INFINITY;
+        // Fewer than half without a pose: a finite median.
+        assert_eq!(median_px(&[inf, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median_px(&[1.0, inf, 3.0, 2.0]), Some(2.5));
+        // Half or more: infinite.
+        assert_eq!(median_px(&[1.0, inf]), Some(inf));
+        assert_eq!(median_px(&[inf, 1.0, inf]), Some(inf));
+        assert_eq!(median_px(&[inf, inf]), Some(inf));
+        // NaN is no pose, not a number that sorts anywhere.
+        assert_eq!(median_px(&[f64::NAN, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median_px(&[f64::NAN, f64::NAN, 2.0]), Some(inf));
+    }
+
+    #[test]
+    fn cells_of_rates_and_medians() {
+        let inf = f64::INFINITY;
+        let e = [1.0, 4.9, 5.0, 12.0, inf, inf];
+        assert_eq!(
+            rate_within_pct(&e, PROJ_THRESHOLD_PX),
+            Some(100.0 * 2.0 / 6.0)
+        );
+        assert_eq!(stat_cell(&e, Stat::Within(PROJ_THRESHOLD_PX)), "33.3");
+        assert_eq!(stat_cell(&e, Stat::Within(PROJ_LOOSE_THRESHOLD_PX)), "66.7");
+        assert_eq!(stat_cell(&e, Stat::Median), "8.5");
+        assert_eq!(stat_cell(&[inf, inf, 3.0], Stat::Median), "inf");
+        assert_eq!(stat_cell(&[], Stat::Median), "-");
+        assert_eq!(stat_cell(&[], Stat::Within(PROJ_THRESHOLD_PX)), "-");
+        assert_eq!(
+            progress_summary(Method::Bb, &e),
+            "BB 33.3 % @5px, 66.7 % @15px, median 8.5 px"
+        );
     }
 }
