@@ -1,0 +1,201 @@
+//! bb8-core `resample_rgb8` alone (criterion), on one core.
+//!
+//! - `resample/frame_640x480_to_512x384`: the whole frame to the segmentation
+//!   input (scale 0.8, 2 × 2 bilinear samples per output pixel);
+//! - `resample/window_150px_to_64x64/{plain,mirror}`: a pose window inside the
+//!   frame (scale 0.43, 3 × 3 samples), without and with left-right mirroring;
+//! - `resample/window_150px_to_64x64_edge`: the same window half outside the
+//!   frame (grey samples);
+//! - `resample/window_40px_to_64x64`: a small object's window, upscaled 1.6×
+//!   (one sample per output pixel).
+//!
+//! ```bash
+//! cargo bench -p bb8-benches --bench resample
+//! BB8_BENCH_CLOCK=thread_cpu cargo bench -p bb8-benches --bench resample
+//! python3 benches/resample_peer.py   # right after: OpenCV's cv2.resize on the same sizes
+//! ```
+//! With `BB8_BENCH_CLOCK=thread_cpu` (Linux) criterion measures the CPU time
+//! of the benchmarking thread (`CLOCK_THREAD_CPUTIME_ID`) instead of wall
+//! time, so that the time other processes take on a shared machine does not
+//! count (their cache traffic still does); the ids are then `resample_cpu/...`.
+#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
+
+use std::hint::black_box;
+
+use bb8_core::nalgebra::Point2;
+use bb8_core::resample::{resample_rgb8, ResampleSpec};
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
+use criterion::{Criterion, Throughput};
+
+/// Frame size \[px\] (LM-O).
+const FRAME_W_PX: usize = 640;
+/// Frame height \[px\].
+const FRAME_H_PX: usize = 480;
+/// Segmentation input size \[px\].
+const SEG_WH_PX: (usize, usize) = (512, 384);
+/// Pose window size \[px\].
+const WINDOW_PX: usize = 64;
+
+/// A textured frame (smooth gradients plus a hashed pattern), deterministic.
+fn frame() -> Vec<u8> {
+    let mut v = Vec::with_capacity(FRAME_W_PX * FRAME_H_PX * 3);
+    for y in 0..FRAME_H_PX {
+        for x in 0..FRAME_W_PX {
+            let hsh = (x as u32).wrapping_mul(2_654_435_761) ^ (y as u32).wrapping_mul(40_503);
+            v.push((x * 255 / FRAME_W_PX) as u8 ^ (hsh >> 27) as u8);
+            v.push((y * 255 / FRAME_H_PX) as u8);
+            v.push((hsh >> 13) as u8);
+        }
+    }
+    v
+}
+
+fn window_spec(x0_px: f64, y0_px: f64, side_px: f64, mirror: bool) -> ResampleSpec {
+    let s = WINDOW_PX as f64 / side_px;
+    ResampleSpec {
+        origin_px: Point2::new(x0_px, y0_px),
+        scale_u: s,
+        scale_v: s,
+        out_w: WINDOW_PX,
+        out_h: WINDOW_PX,
+        mirror,
+    }
+}
+
+fn bench_resample<M: Measurement>(c: &mut Criterion<M>, group: &str) {
+    let rgb = frame();
+    let (w, h) = (FRAME_W_PX, FRAME_H_PX);
+    let mut g = c.benchmark_group(group);
+    let (sw, sh) = SEG_WH_PX;
+    let seg = ResampleSpec {
+        origin_px: Point2::new(-0.5, -0.5),
+        scale_u: sw as f64 / w as f64,
+        scale_v: sh as f64 / h as f64,
+        out_w: sw,
+        out_h: sh,
+        mirror: false,
+    };
+    let mut seg_rgb = vec![0u8; sw * sh * 3];
+    g.bench_function("frame_640x480_to_512x384", |b| {
+        b.iter(|| resample_rgb8(black_box(&rgb), w, h, &seg, black_box(&mut seg_rgb)).unwrap())
+    });
+    let mut win = vec![0u8; WINDOW_PX * WINDOW_PX * 3];
+    let cases = [
+        (
+            "window_150px_to_64x64/plain",
+            window_spec(245.3, 165.7, 150.0, false),
+        ),
+        (
+            "window_150px_to_64x64/mirror",
+            window_spec(245.3, 165.7, 150.0, true),
+        ),
+        (
+            "window_150px_to_64x64_edge",
+            window_spec(-75.2, 390.4, 150.0, false),
+        ),
+        (
+            "window_40px_to_64x64",
+            window_spec(300.2, 200.6, 40.0, false),
+        ),
+    ];
+    for (name, spec) in cases {
+        g.bench_function(name, |b| {
+            b.iter(|| resample_rgb8(black_box(&rgb), w, h, &spec, black_box(&mut win)).unwrap())
+        });
+    }
+    g.finish();
+}
+
+/// CPU time of the calling thread \[ns\] (`CLOCK_THREAD_CPUTIME_ID`).
+#[cfg(target_os = "linux")]
+fn thread_cpu_ns() -> u64 {
+    let t = rustix::time::clock_gettime(rustix::time::ClockId::ThreadCPUTime);
+    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
+}
+
+#[cfg(not(target_os = "linux"))]
+fn thread_cpu_ns() -> u64 {
+    panic!("BB8_BENCH_CLOCK=thread_cpu is implemented for Linux only")
+}
+
+/// Criterion measurement: CPU time of the benchmarking thread.
+struct ThreadCpuTime;
+
+/// Formats nanoseconds as criterion's wall-time formatter does.
+struct NanosFormatter;
+
+impl ValueFormatter for NanosFormatter {
+    fn scale_values(&self, typical_ns: f64, values: &mut [f64]) -> &'static str {
+        let (factor, unit) = match typical_ns {
+            t if t < 1e3 => (1.0, "ns"),
+            t if t < 1e6 => (1e-3, "µs"),
+            t if t < 1e9 => (1e-6, "ms"),
+            _ => (1e-9, "s"),
+        };
+        values.iter_mut().for_each(|v| *v *= factor);
+        unit
+    }
+
+    fn scale_throughputs(
+        &self,
+        _typical_ns: f64,
+        _throughput: &Throughput,
+        values: &mut [f64],
+    ) -> &'static str {
+        // No throughput is set on these benches; report per-second rates.
+        values.iter_mut().for_each(|v| *v = 1e9 / *v);
+        "1/s"
+    }
+
+    fn scale_for_machines(&self, _values: &mut [f64]) -> &'static str {
+        "ns"
+    }
+}
+
+impl Measurement for ThreadCpuTime {
+    type Intermediate = u64;
+    type Value = u64;
+
+    fn start(&self) -> u64 {
+        thread_cpu_ns()
+    }
+
+    fn end(&self, start: u64) -> u64 {
+        thread_cpu_ns() - start
+    }
+
+    fn add(&self, a: &u64, b: &u64) -> u64 {
+        a + b
+    }
+
+    fn zero(&self) -> u64 {
+        0
+    }
+
+    fn to_f64(&self, ns: &u64) -> f64 {
+        *ns as f64
+    }
+
+    fn formatter(&self) -> &dyn ValueFormatter {
+        &NanosFormatter
+    }
+}
+
+fn main() {
+    let thread_cpu = std::env::var("BB8_BENCH_CLOCK").is_ok_and(|v| v == "thread_cpu");
+    if thread_cpu {
+        let mut c = config(Criterion::default().with_measurement(ThreadCpuTime));
+        bench_resample(&mut c, "resample_cpu");
+        c.final_summary();
+    } else {
+        let mut c: Criterion<WallTime> = config(Criterion::default());
+        bench_resample(&mut c, "resample");
+        c.final_summary();
+    }
+}
+
+fn config<M: Measurement>(c: Criterion<M>) -> Criterion<M> {
+    c.sample_size(50)
+        .noise_threshold(0.03)
+        .configure_from_args()
+}
