@@ -94,7 +94,10 @@ fn every_net_trains_and_the_file_loads() {
     // ... and reports the time and loss the checkpoints recorded.
     for (k, r) in &again.reports {
         assert!(r.final_loss.is_finite(), "{k}: {r:?}");
-        assert!(r.total_seconds >= outcome.reports[k].total_seconds, "{k}: {r:?}");
+        assert!(
+            r.total_seconds >= outcome.reports[k].total_seconds,
+            "{k}: {r:?}"
+        );
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
