@@ -100,14 +100,7 @@ fn bench_pipeline(c: &mut Criterion) {
     // The resampling stages alone: the frame to the segmentation input, and
     // one pose window (an 80 px box: a 112 px square into 64 px).
     let [sw, sh] = meta.input.seg_input_wh;
-    let seg_spec = ResampleSpec {
-        origin_px: Point2::new(-0.5, -0.5),
-        scale_u: sw as f64 / w as f64,
-        scale_v: sh as f64 / h as f64,
-        out_w: sw,
-        out_h: sh,
-        mirror: false,
-    };
+    let seg_spec = ResampleSpec::whole_image(w, h, sw, sh);
     let mut seg_rgb = vec![0u8; sw * sh * 3];
     g.bench_function(BenchmarkId::new("resize_640x480_to_512x384", &t), |b| {
         b.iter(|| resample_rgb8(&rgb, w, h, &seg_spec, black_box(&mut seg_rgb)).unwrap())

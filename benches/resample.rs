@@ -67,14 +67,7 @@ fn bench_resample<M: Measurement>(c: &mut Criterion<M>, group: &str) {
     let (w, h) = (FRAME_W_PX, FRAME_H_PX);
     let mut g = c.benchmark_group(group);
     let (sw, sh) = SEG_WH_PX;
-    let seg = ResampleSpec {
-        origin_px: Point2::new(-0.5, -0.5),
-        scale_u: sw as f64 / w as f64,
-        scale_v: sh as f64 / h as f64,
-        out_w: sw,
-        out_h: sh,
-        mirror: false,
-    };
+    let seg = ResampleSpec::whole_image(w, h, sw, sh);
     let mut seg_rgb = vec![0u8; sw * sh * 3];
     g.bench_function("frame_640x480_to_512x384", |b| {
         b.iter(|| resample_rgb8(black_box(&rgb), w, h, &seg, black_box(&mut seg_rgb)).unwrap())

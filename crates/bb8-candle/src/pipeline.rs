@@ -302,14 +302,7 @@ impl Bb8 {
         let [sw, sh] = self.meta.input.seg_input_wh;
         let t0 = Instant::now();
         let mut seg_rgb = vec![0u8; sw * sh * 3];
-        let spec = ResampleSpec {
-            origin_px: Point2::new(-0.5, -0.5),
-            scale_u: sw as f64 / image.width as f64,
-            scale_v: sh as f64 / image.height as f64,
-            out_w: sw,
-            out_h: sh,
-            mirror: false,
-        };
+        let spec = ResampleSpec::whole_image(image.width, image.height, sw, sh);
         resample_rgb8(image.data, image.width, image.height, &spec, &mut seg_rgb)?;
         let x = rgb8_to_tensor(&seg_rgb, sw, sh, &self.meta.input)?;
         t.resize_s = t0.elapsed().as_secs_f64();

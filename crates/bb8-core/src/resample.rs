@@ -49,6 +49,21 @@ pub struct ResampleSpec {
     pub mirror: bool,
 }
 
+impl ResampleSpec {
+    /// The whole `src_w × src_h` image stretched onto `out_w × out_h` (the
+    /// segmentation input), unmirrored. Training and run time both use it.
+    pub fn whole_image(src_w: usize, src_h: usize, out_w: usize, out_h: usize) -> Self {
+        Self {
+            origin_px: Point2::new(-0.5, -0.5),
+            scale_u: out_w as f64 / src_w as f64,
+            scale_v: out_h as f64 / src_h as f64,
+            out_w,
+            out_h,
+            mirror: false,
+        }
+    }
+}
+
 /// Resamples `src` (`src_w × src_h × 3`, row-major RGB8) into `out`
 /// (`out_w × out_h × 3`) as described in the module docs.
 ///

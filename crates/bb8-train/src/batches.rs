@@ -8,7 +8,6 @@ use bb8_candle::pipeline::normalise;
 use bb8_candle::preprocess::rgb8_to_planes;
 use bb8_candle::refine::{corner_offsets, refiner_input_planes, RefineKind};
 use bb8_candle::weights::InputSpec;
-use bb8_core::nalgebra::Point2;
 use bb8_core::resample::{resample_rgb8, ResampleSpec};
 use bb8_data::synth::{Perturbation, SceneGenerator, WindowSample};
 use candle_core::{Device, Result, Tensor};
@@ -201,14 +200,7 @@ pub fn segmentation(
         let start = rng.below(n_obj);
         let which: Vec<usize> = (0..k).map(|j| (start + j) % n_obj).collect();
         let f = gen.frame(seed, idx, &which).map_err(err)?;
-        let rs = ResampleSpec {
-            origin_px: Point2::new(-0.5, -0.5),
-            scale_u: sw as f64 / fw as f64,
-            scale_v: sh as f64 / fh as f64,
-            out_w: sw,
-            out_h: sh,
-            mirror: false,
-        };
+        let rs = ResampleSpec::whole_image(fw, fh, sw, sh);
         resample_rgb8(&f.rgb, fw, fh, &rs, &mut seg_rgb).map_err(err)?;
         let planes = rgb8_to_planes(&seg_rgb, sw, sh, spec).map_err(err)?;
         let covs: Vec<(usize, Vec<f32>)> = f
