@@ -35,7 +35,13 @@ done
 # The folder cargo writes a profile's binaries to.
 profile_dir() { case "$1" in dev | test) echo debug ;; bench) echo release ;; *) echo "$1" ;; esac; }
 
-cargo build --profile "$x86_profile" -p bb8-examples --example demo
+if [ "$x86_profile" = test ]; then
+  # Exactly the build scripts/test.sh made (same packages, targets and so features): a no-op
+  # after it. `cargo build -p bb8-examples` would unify other features and rebuild candle.
+  cargo test --workspace --all-targets --no-run
+else
+  cargo build --profile "$x86_profile" -p bb8-examples --example demo
+fi
 cargo build --profile "$arm_profile" -p bb8-examples --example demo --target "$arm"
 x86_demo="$target_dir/$(profile_dir "$x86_profile")/examples/demo"
 arm_demo="$target_dir/$arm/$(profile_dir "$arm_profile")/examples/demo"
