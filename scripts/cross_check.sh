@@ -35,13 +35,11 @@ done
 # The folder cargo writes a profile's binaries to.
 profile_dir() { case "$1" in dev | test) echo debug ;; bench) echo release ;; *) echo "$1" ;; esac; }
 
-if [ "$x86_profile" = test ]; then
-  # Exactly the build scripts/test.sh made (same packages, targets and so features): a no-op
-  # after it. `cargo build -p bb8-examples` would unify other features and rebuild candle.
-  cargo test --workspace --all-targets --no-run
-else
-  cargo build --profile "$x86_profile" -p bb8-examples --example demo
-fi
+# --workspace --examples: the features scripts/test.sh's build unified (every member, with its
+# dev-dependencies), so after it only our own crates are built again (30 s in CI); with
+# `-p bb8-examples` cargo unified other features and rebuilt candle, and a clean CI machine
+# ran out of disk.
+cargo build --profile "$x86_profile" --workspace --examples
 cargo build --profile "$arm_profile" -p bb8-examples --example demo --target "$arm"
 x86_demo="$target_dir/$(profile_dir "$x86_profile")/examples/demo"
 arm_demo="$target_dir/$arm/$(profile_dir "$arm_profile")/examples/demo"

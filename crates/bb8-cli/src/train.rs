@@ -83,6 +83,12 @@ pub struct TrainArgs {
     /// writes the set from their finished checkpoints
     #[arg(long, value_delimiter = ',', value_name = "NETS")]
     only: Option<Vec<String>>,
+    /// Checkpoint folder of an earlier run: each net with a checkpoint there starts from
+    /// those weights (not from scratch) and trains this run's steps on a fresh learning-rate
+    /// schedule, to train a set longer than it was first planned. Use another --seed than
+    /// that run's, or the new steps see its images again
+    #[arg(long, value_name = "DIR")]
+    warm_start: Option<PathBuf>,
 }
 
 /// Environment variable that sizes rayon's global pool (read once, at its first use).
@@ -173,7 +179,14 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
                 .unwrap_or_else(|| args.out.with_extension("ckpt")),
         ),
         only: args.only.clone(),
+        warm_start: args.warm_start.clone(),
     };
+    if let Some(dir) = args.warm_start.as_deref().filter(|d| !d.is_dir()) {
+        return Err(CliError::input(format!(
+            "{}: --warm-start folder does not exist",
+            dir.display()
+        )));
+    }
     let outcome = train_all(&gen, &mut meta, &plan, &args.out)
         .map_err(|e| CliError::input(format!("training: {e}")))?;
     let w = |e| CliError::io("<stdout>", "writing the summary", e);
@@ -191,6 +204,9 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
             r.final_loss
         )
         .map_err(w)?;
+    }
+    for (k, step) in &outcome.warm_started {
+        writeln!(out, "{k}: warm-started from the earlier run's {step} steps").map_err(w)?;
     }
     for (id, v) in &outcome.val_proj5 {
         writeln!(out, "object {id}: {:.1} % of held-out synthetic windows within 5 px (mean corner error, ground-truth centre)", 100.0 * v).map_err(w)?;

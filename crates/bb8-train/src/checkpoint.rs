@@ -98,6 +98,70 @@ impl Checkpoint {
             .map_err(|e| candle_core::Error::msg(format!("{}: {e}", self.path.display())))
     }
 
+    /// Loads only the net's variables of a checkpoint into `vars` (which must
+    /// already hold every variable, with the same shapes), whatever run wrote
+    /// it, and returns the step it had reached: the warm start of a longer
+    /// training from an earlier run's net. Its optimiser state is left out, so
+    /// the new run starts its own schedule.
+    pub fn load_variables(&self, vars: &VarMap) -> candle_core::Result<u64> {
+        let bytes = std::fs::read(&self.path)
+            .map_err(|e| candle_core::Error::msg(format!("{}: {e}", self.path.display())))?;
+        let (step, _) = self.read_header(&bytes)?;
+        let all = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu)?;
+        self.set_variables(vars, &all)?;
+        Ok(step)
+    }
+
+    /// The step and metadata of checkpoint bytes.
+    fn read_header(&self, bytes: &[u8]) -> candle_core::Result<(u64, HashMap<String, String>)> {
+        let (_, header) = safetensors::SafeTensors::read_metadata(bytes)
+            .map_err(|e| self.error(e.to_string()))?;
+        let meta = header.metadata().clone().unwrap_or_default();
+        let step: u64 = meta
+            .get(STEP_KEY)
+            .and_then(|s| s.parse().ok())
+            .ok_or_else(|| self.error("no step in checkpoint".into()))?;
+        Ok((step, meta))
+    }
+
+    /// An error naming this checkpoint's file.
+    fn error(&self, what: String) -> candle_core::Error {
+        candle_core::Error::msg(format!("{}: {what}", self.path.display()))
+    }
+
+    /// Sets every variable of `vars` from the non-optimiser tensors of `all`,
+    /// which must match them one to one in names and shapes.
+    fn set_variables(
+        &self,
+        vars: &VarMap,
+        all: &HashMap<String, Tensor>,
+    ) -> candle_core::Result<()> {
+        let mut data = vars
+            .data()
+            .lock()
+            .map_err(|_| candle_core::Error::msg("var map lock poisoned"))?;
+        for (n, t) in all {
+            if n.starts_with(OPT_PREFIX) {
+                continue;
+            }
+            let Some(v) = data.get_mut(n) else {
+                return Err(self.error(format!("unknown variable `{n}`")));
+            };
+            if v.dims() != t.dims() {
+                return Err(self.error(format!(
+                    "`{n}` has shape {:?}, net has {:?}",
+                    t.dims(),
+                    v.dims()
+                )));
+            }
+            v.set(&t.to_dtype(v.dtype())?)?;
+        }
+        if let Some(missing) = data.keys().find(|k| !all.contains_key(*k)) {
+            return Err(self.error(format!("checkpoint lacks `{missing}`")));
+        }
+        Ok(())
+    }
+
     /// Loads a checkpoint into `vars` (which must already hold every variable,
     /// as after building the net) and `opt`; returns where the run stood.
     /// Refuses a checkpoint written for another config. Checkpoints without
@@ -110,43 +174,16 @@ impl Checkpoint {
     ) -> candle_core::Result<Progress> {
         let bytes = std::fs::read(&self.path)
             .map_err(|e| candle_core::Error::msg(format!("{}: {e}", self.path.display())))?;
-        let bad =
-            |what: String| candle_core::Error::msg(format!("{}: {what}", self.path.display()));
-        let (_, header) =
-            safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| bad(e.to_string()))?;
-        let meta = header.metadata().clone().unwrap_or_default();
-        let step: u64 = meta
-            .get(STEP_KEY)
-            .and_then(|s| s.parse().ok())
-            .ok_or_else(|| bad("no step in checkpoint".into()))?;
+        let (step, meta) = self.read_header(&bytes)?;
         if meta.get(CONFIG_KEY).map(String::as_str) != Some(config_json) {
-            return Err(bad("checkpoint was written by a run with another config; remove it or use the same options".into()));
+            return Err(self.error("checkpoint was written by a run with another config; remove it or use the same options".into()));
         }
         let all = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu)?;
+        self.set_variables(vars, &all)?;
         let mut opt_state = HashMap::new();
-        {
-            let mut data = vars
-                .data()
-                .lock()
-                .map_err(|_| candle_core::Error::msg("var map lock poisoned"))?;
-            for (n, t) in &all {
-                if let Some(s) = n.strip_prefix(OPT_PREFIX) {
-                    opt_state.insert(s.to_string(), t.to_dtype(DType::F32)?);
-                } else if let Some(v) = data.get_mut(n) {
-                    if v.dims() != t.dims() {
-                        return Err(bad(format!(
-                            "`{n}` has shape {:?}, net has {:?}",
-                            t.dims(),
-                            v.dims()
-                        )));
-                    }
-                    v.set(&t.to_dtype(v.dtype())?)?;
-                } else {
-                    return Err(bad(format!("unknown variable `{n}`")));
-                }
-            }
-            if let Some(missing) = data.keys().find(|k| !all.contains_key(*k)) {
-                return Err(bad(format!("checkpoint lacks `{missing}`")));
+        for (n, t) in &all {
+            if let Some(s) = n.strip_prefix(OPT_PREFIX) {
+                opt_state.insert(s.to_string(), t.to_dtype(DType::F32)?);
             }
         }
         opt.load_state(&opt_state, step)?;
@@ -157,7 +194,7 @@ impl Checkpoint {
         };
         let seconds = number(SECONDS_KEY, 0.0);
         if !(seconds.is_finite() && seconds >= 0.0) {
-            return Err(bad(format!("training time {seconds} s is not a duration")));
+            return Err(self.error(format!("training time {seconds} s is not a duration")));
         }
         Ok(Progress {
             step,

@@ -55,6 +55,13 @@ pub struct TrainPlan {
     /// same checkpoint folder, and a last run without `only` writes the set
     /// from the finished checkpoints. `None`: every net, then the file.
     pub only: Option<Vec<String>>,
+    /// Checkpoint folder of an earlier run to warm-start from: each net
+    /// with a `{key}.ckpt` there starts from that run's variables (not its
+    /// optimiser state) and trains its steps of this plan on a fresh
+    /// schedule; the others start from the seeded initialisation. Give this
+    /// run another seed, or it replays the earlier run's batches. `None`:
+    /// every net starts from the seeded initialisation.
+    pub warm_start: Option<PathBuf>,
 }
 
 /// Steps for each net.
@@ -84,6 +91,9 @@ pub struct TrainOutcome {
     pub val_proj5: BTreeMap<u32, f64>,
     /// Whether the weights file was written (not with [`TrainPlan::only`]).
     pub wrote: bool,
+    /// Nets that started from [`TrainPlan::warm_start`], with the steps the
+    /// earlier run had trained them.
+    pub warm_started: BTreeMap<String, u64>,
 }
 
 fn handling(s: &Symmetry) -> SymmetryHandling {
@@ -190,6 +200,7 @@ pub fn train_all(
     let mut vms: BTreeMap<String, VarMap> = BTreeMap::new();
     let mut reports = BTreeMap::new();
     let mut val_proj5 = BTreeMap::new();
+    let mut warm_started = BTreeMap::new();
     let perturb = Perturbation::default();
     let meshes = crate::meshes::render_meshes(gen)?;
     let keys: Vec<String> = meta.nets.keys().cloned().collect();
@@ -213,6 +224,17 @@ pub fn train_all(
         let net = build_net_for_training(&vm, &cfg)
             .map_err(|e| candle_core::Error::msg(e.to_string()))?;
         kaiming_init(&vm, plan.seed ^ hash(&key))?;
+        let warm = match &plan.warm_start {
+            Some(dir) => {
+                let from = Checkpoint::new(dir.join(format!("{key}.ckpt")));
+                if from.exists() {
+                    Some(from.load_variables(&vm)?)
+                } else {
+                    None
+                }
+            }
+            None => None,
+        };
         let steps = match key.as_str() {
             "coarse" => plan.steps.coarse,
             "fine" => plan.steps.fine,
@@ -240,9 +262,14 @@ pub fn train_all(
             .checkpoint_dir
             .as_ref()
             .map(|d| Checkpoint::new(d.join(format!("{key}.ckpt"))));
+        // The warm start's step (not its folder's spelling) tells runs apart.
         let run_id = json!({"key": key, "cfg": serde_json::to_value(&cfg).ok(), "steps": steps,
-                            "batch": plan.batch, "lr": plan.lr, "seed": plan.seed})
+                            "batch": plan.batch, "lr": plan.lr, "seed": plan.seed,
+                            "warm_start_step": warm})
         .to_string();
+        if let Some(step) = warm {
+            warm_started.insert(key.clone(), step);
+        }
         let obj_index = |id: &str| -> Result<usize> {
             let id: u32 = id
                 .parse()
@@ -324,6 +351,7 @@ pub fn train_all(
             reports,
             val_proj5,
             wrote: false,
+            warm_started,
         });
     }
     meta.provenance = json!({
@@ -333,6 +361,7 @@ pub fn train_all(
         "lr": plan.lr,
         "steps": reports.iter().map(|(k, r)| (k.clone(), json!(r.steps_run + r.resumed_from))).collect::<serde_json::Map<_, _>>(),
         "train_seconds": reports.iter().map(|(k, r)| (k.clone(), json!(r.total_seconds))).collect::<serde_json::Map<_, _>>(),
+        "warm_start_steps": warm_started.iter().map(|(k, s)| (k.clone(), json!(s))).collect::<serde_json::Map<_, _>>(),
         "final_loss": reports.iter().map(|(k, r)| (k.clone(), json!(r.final_loss))).collect::<serde_json::Map<_, _>>(),
         "validation": {"synthetic_mean_corner_error_below_5px_gt_centre": val_proj5.iter().map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>()},
     });
@@ -347,6 +376,7 @@ pub fn train_all(
         reports,
         val_proj5,
         wrote: true,
+        warm_started,
     })
 }
 

@@ -334,4 +334,52 @@ mod tests {
         .is_err());
         std::fs::remove_dir_all(&dir).unwrap();
     }
+
+    #[test]
+    fn a_warm_start_takes_the_variables_and_not_the_run() {
+        let dir = std::env::temp_dir().join(format!("bb8-train-warm-{}", std::process::id()));
+        let ckpt = Checkpoint::new(dir.join("lin.ckpt"));
+        let (vm_a, _) = run(30, Some(&ckpt));
+        let params = |vm: &VarMap| -> Vec<f32> {
+            let d = vm.data().lock().unwrap();
+            let mut keys: Vec<_> = d.keys().cloned().collect();
+            keys.sort();
+            keys.iter()
+                .flat_map(|k| {
+                    d[k].as_tensor()
+                        .flatten_all()
+                        .unwrap()
+                        .to_vec1::<f32>()
+                        .unwrap()
+                })
+                .collect()
+        };
+        // Another run's config: resuming refuses it, a warm start takes its variables.
+        let vm_b = VarMap::new();
+        let _lin = candle_nn::linear(
+            1,
+            1,
+            VarBuilder::from_varmap(&vm_b, DType::F32, &Device::Cpu),
+        )
+        .unwrap();
+        crate::init::kaiming_init(&vm_b, 9).unwrap();
+        assert_ne!(params(&vm_b), params(&vm_a));
+        assert_eq!(ckpt.load_variables(&vm_b).unwrap(), 30);
+        assert_eq!(params(&vm_b), params(&vm_a));
+        // A net of another shape is refused, naming the variable.
+        let vm_c = VarMap::new();
+        let _wide = candle_nn::linear(
+            2,
+            1,
+            VarBuilder::from_varmap(&vm_c, DType::F32, &Device::Cpu),
+        )
+        .unwrap();
+        let e = ckpt.load_variables(&vm_c).unwrap_err().to_string();
+        assert!(e.contains("weight") && e.contains("shape"), "{e}");
+        // A missing file is an error, not a fresh start.
+        assert!(Checkpoint::new(dir.join("none.ckpt"))
+            .load_variables(&vm_b)
+            .is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -50,6 +50,7 @@ fn every_net_trains_and_the_file_loads() {
         val_samples: 2,
         checkpoint_dir: Some(dir.join("ckpt")),
         only: Some(vec!["coarse".into(), "fine".into()]),
+        warm_start: None,
     };
     let out = dir.join("glue.safetensors");
     // Part of the set first (as a second process would), no file written.
@@ -99,5 +100,19 @@ fn every_net_trains_and_the_file_loads() {
             "{k}: {r:?}"
         );
     }
+    // A longer run warm-started from those checkpoints: into a new folder, with its own steps.
+    let warm = TrainPlan {
+        seed: 2,
+        checkpoint_dir: Some(dir.join("ckpt-warm")),
+        warm_start: Some(dir.join("ckpt")),
+        only: Some(vec!["corners".into()]),
+        ..plan
+    };
+    let longer = train_all(&gen, &mut meta, &warm, &out).unwrap();
+    assert_eq!(
+        longer.warm_started.into_iter().collect::<Vec<_>>(),
+        [("corners".to_string(), 3)]
+    );
+    assert_eq!(longer.reports["corners"].steps_run, 3);
     std::fs::remove_dir_all(&dir).unwrap();
 }
