@@ -14,7 +14,8 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use bb8_candle::{Bb8, EstimateOptions, ImageRgb8};
-use bb8_core::Intrinsics;
+use bb8_core::{Box2, Intrinsics};
+use bb8_data::bop::Scene;
 use bb8_data::{BopDataset, BopEstimate};
 use bb8_eval::EvalConfig;
 use clap::Args;
@@ -67,6 +68,11 @@ pub struct EvalArgs {
     /// Folder for the overlays (created if missing): `overlay_<scene>_<image>.png`
     #[arg(long, value_name = "DIR", requires = "overlays")]
     overlay_dir: Option<PathBuf>,
+    /// Localise each target by its ground-truth visible box (scene_gt_info.json bbox_visib)
+    /// instead of the segmentation nets, as the paper's Table 1 does: a diagnostic that
+    /// separates pose-net errors from localisation errors, not a BOP result
+    #[arg(long)]
+    known_boxes: bool,
 }
 
 /// Runs `bb8 eval`.
@@ -101,7 +107,7 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<(), CliError> {
         )));
     }
     let wanted_overlays = overlay_images(args, &per_image)?;
-    let run = estimate_all(&net, &ds, &per_image, &wanted_overlays)?;
+    let run = estimate_all(&net, &ds, &per_image, &wanted_overlays, args.known_boxes)?;
     let (estimates, times) = (run.estimates, run.times);
     bb8_data::write_results(&args.out, &estimates)?;
 
@@ -124,6 +130,9 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<(), CliError> {
         per_image.len(),
         args.out.display()
     );
+    if args.known_boxes {
+        text.push_str(KNOWN_BOXES_NOTE);
+    }
     text.push_str(&score::render(&report, &score_args, &read_back));
     text.push_str(&format!("{VSD_NOTE}\n\n"));
     text.push_str("pipeline time per estimate (shared stages counted in full):\n");
@@ -207,13 +216,46 @@ struct RunOutput {
     overlays: BTreeMap<(u32, u32), Vec<u8>>,
 }
 
-/// Runs the pipeline on every image of `per_image` for its objects, and
-/// draws the overlays of the images in `overlays`.
+/// What the report says first when the segmentation was bypassed.
+const KNOWN_BOXES_NOTE: &str = "localisation: the ground-truth visible boxes (--known-boxes), not the segmentation nets: a diagnostic of the pose nets, not a BOP result\n\n";
+
+/// The ground-truth visible box of each object of `objs` in one image: of
+/// its most visible instance, for objects whose visible box is not empty.
+fn visible_boxes(scene: &Scene, im_id: u32, objs: &[u32]) -> BTreeMap<u32, Box2> {
+    let mut best: BTreeMap<u32, (f64, Box2)> = BTreeMap::new();
+    let (Some(gts), Some(infos)) = (scene.gt.get(&im_id), scene.gt_info.get(&im_id)) else {
+        return BTreeMap::new();
+    };
+    for (g, info) in gts.iter().zip(infos) {
+        let [x, y, w, h] = info.bbox_visib;
+        if !objs.contains(&g.obj_id) || x < 0 || y < 0 || w <= 0 || h <= 0 {
+            continue;
+        }
+        let b = Box2 {
+            u_min: x as f64,
+            v_min: y as f64,
+            u_max: (x + w) as f64,
+            v_max: (y + h) as f64,
+        };
+        if best
+            .get(&g.obj_id)
+            .is_none_or(|(v, _)| info.visib_fract > *v)
+        {
+            best.insert(g.obj_id, (info.visib_fract, b));
+        }
+    }
+    best.into_iter().map(|(id, (_, b))| (id, b)).collect()
+}
+
+/// Runs the pipeline on every image of `per_image` for its objects (on the
+/// ground-truth visible boxes with `known_boxes`), and draws the overlays of
+/// the images in `overlays`.
 fn estimate_all(
     net: &Bb8,
     ds: &BopDataset,
     per_image: &BTreeMap<(u32, u32), Vec<u32>>,
     overlays: &BTreeSet<(u32, u32)>,
+    known_boxes: bool,
 ) -> Result<RunOutput, CliError> {
     let overlay_objects = overlay::objects_of(net)?;
     let mut drawn = BTreeMap::new();
@@ -247,7 +289,7 @@ fn estimate_all(
             .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?;
         let opts = EstimateOptions {
             objects: Some(objs.clone()),
-            known_boxes: None,
+            known_boxes: known_boxes.then(|| visible_boxes(scene, im_id, objs)),
             ..EstimateOptions::default()
         };
         let est = net

@@ -266,5 +266,37 @@ fn eval_csv_scores_the_same_with_bb8_score_and_writes_report_plot_overlays() {
     assert!(err.contains("image 9 is not a target image"), "{err}");
     assert_eq!(err.lines().count(), 1);
     assert!(!csv2.exists());
+
+    // Thresholds no segmentation passes: nothing found, unless the ground-truth
+    // visible boxes stand in for the segmentation (--known-boxes).
+    set_thresholds(
+        &w,
+        r#"{"tau_coarse":1.0,"tau_fine":1.0,"min_coarse_cells":100000}"#,
+    );
+    let rows = |csv: &Path| std::fs::read_to_string(csv).unwrap().lines().count() - 1;
+    let csv3 = dir.join("r3.csv");
+    bb8(&[
+        "eval",
+        "--dataset",
+        s(&ds),
+        "--weights",
+        s(&w),
+        "--out",
+        s(&csv3),
+    ]);
+    assert_eq!(rows(&csv3), 0);
+    let kb = bb8(&[
+        "eval",
+        "--dataset",
+        s(&ds),
+        "--weights",
+        s(&w),
+        "--out",
+        s(&csv3),
+        "--known-boxes",
+    ]);
+    assert_eq!(rows(&csv3), 3);
+    let kb_out = String::from_utf8_lossy(&kb.stdout);
+    assert!(kb_out.contains("not a BOP result"), "{kb_out}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
