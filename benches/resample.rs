@@ -24,8 +24,12 @@ use std::hint::black_box;
 
 use bb8_core::nalgebra::Point2;
 use bb8_core::resample::{resample_rgb8, ResampleSpec};
-use criterion::measurement::{Measurement, ValueFormatter, WallTime};
-use criterion::{Criterion, Throughput};
+use criterion::measurement::Measurement;
+use criterion::Criterion;
+
+#[macro_use]
+#[path = "clock.rs"]
+mod clock;
 
 /// Frame size \[px\] (LM-O).
 const FRAME_W_PX: usize = 640;
@@ -99,93 +103,7 @@ fn bench_resample<M: Measurement>(c: &mut Criterion<M>, group: &str) {
     g.finish();
 }
 
-/// CPU time of the calling thread \[ns\] (`CLOCK_THREAD_CPUTIME_ID`).
-#[cfg(target_os = "linux")]
-fn thread_cpu_ns() -> u64 {
-    let t = rustix::time::clock_gettime(rustix::time::ClockId::ThreadCPUTime);
-    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
-}
-
-#[cfg(not(target_os = "linux"))]
-fn thread_cpu_ns() -> u64 {
-    panic!("BB8_BENCH_CLOCK=thread_cpu is implemented for Linux only")
-}
-
-/// Criterion measurement: CPU time of the benchmarking thread.
-struct ThreadCpuTime;
-
-/// Formats nanoseconds as criterion's wall-time formatter does.
-struct NanosFormatter;
-
-impl ValueFormatter for NanosFormatter {
-    fn scale_values(&self, typical_ns: f64, values: &mut [f64]) -> &'static str {
-        let (factor, unit) = match typical_ns {
-            t if t < 1e3 => (1.0, "ns"),
-            t if t < 1e6 => (1e-3, "µs"),
-            t if t < 1e9 => (1e-6, "ms"),
-            _ => (1e-9, "s"),
-        };
-        values.iter_mut().for_each(|v| *v *= factor);
-        unit
-    }
-
-    fn scale_throughputs(
-        &self,
-        _typical_ns: f64,
-        _throughput: &Throughput,
-        values: &mut [f64],
-    ) -> &'static str {
-        // No throughput is set on these benches; report per-second rates.
-        values.iter_mut().for_each(|v| *v = 1e9 / *v);
-        "1/s"
-    }
-
-    fn scale_for_machines(&self, _values: &mut [f64]) -> &'static str {
-        "ns"
-    }
-}
-
-impl Measurement for ThreadCpuTime {
-    type Intermediate = u64;
-    type Value = u64;
-
-    fn start(&self) -> u64 {
-        thread_cpu_ns()
-    }
-
-    fn end(&self, start: u64) -> u64 {
-        thread_cpu_ns() - start
-    }
-
-    fn add(&self, a: &u64, b: &u64) -> u64 {
-        a + b
-    }
-
-    fn zero(&self) -> u64 {
-        0
-    }
-
-    fn to_f64(&self, ns: &u64) -> f64 {
-        *ns as f64
-    }
-
-    fn formatter(&self) -> &dyn ValueFormatter {
-        &NanosFormatter
-    }
-}
-
-fn main() {
-    let thread_cpu = std::env::var("BB8_BENCH_CLOCK").is_ok_and(|v| v == "thread_cpu");
-    if thread_cpu {
-        let mut c = config(Criterion::default().with_measurement(ThreadCpuTime));
-        bench_resample(&mut c, "resample_cpu");
-        c.final_summary();
-    } else {
-        let mut c: Criterion<WallTime> = config(Criterion::default());
-        bench_resample(&mut c, "resample");
-        c.final_summary();
-    }
-}
+clocked_main!("resample", bench_resample, config);
 
 fn config<M: Measurement>(c: Criterion<M>) -> Criterion<M> {
     c.sample_size(50)

@@ -1,7 +1,8 @@
 //! Synthetic training data speed (issue: windows of 128×128 at ≥ 500 per
 //! second per core, full frames at ≥ 50 per second per core).
 //!
-//! `cargo bench -p bb8-benches --bench synth`
+//! `cargo bench -p bb8-benches --bench synth`; with `BB8_BENCH_CLOCK=thread_cpu`
+//! the benchmarking thread's CPU time instead of wall time (benches/clock.rs).
 
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
@@ -10,7 +11,12 @@ use std::path::Path;
 use bb8_data::synth::{
     default_occluders, load_bop_objects, BackgroundBank, SceneConfig, SceneGenerator, WindowRule,
 };
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::measurement::Measurement;
+use criterion::Criterion;
+
+#[macro_use]
+#[path = "clock.rs"]
+mod clock;
 
 fn generator(window_px: usize) -> SceneGenerator {
     let assets = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets");
@@ -29,8 +35,8 @@ fn generator(window_px: usize) -> SceneGenerator {
     .expect("generator")
 }
 
-fn bench(c: &mut Criterion) {
-    let mut group = c.benchmark_group("synth");
+fn bench<M: Measurement>(c: &mut Criterion<M>, name: &str) {
+    let mut group = c.benchmark_group(name);
     for px in [64usize, 128] {
         let g = generator(px);
         let mut i = 0u64;
@@ -59,9 +65,8 @@ fn bench(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group! {
-    name = synth;
-    config = Criterion::default().sample_size(30);
-    targets = bench
+fn config<M: Measurement>(c: Criterion<M>) -> Criterion<M> {
+    c.sample_size(30).configure_from_args()
 }
-criterion_main!(synth);
+
+clocked_main!("synth", bench, config);
