@@ -17,3 +17,15 @@ mkdir -p docs/eval docs/predict
     --overlays 3,102,438,770 --overlay-dir docs/eval/overlays | tee docs/eval/eval.txt
 "$bb8" predict --weights "$weights" --images assets/lmo-dev/rgb --camera "$camera" \
     --out-dir docs/predict --json docs/predict/poses.json
+# Diagnostics: the pose nets alone on the ground-truth visible boxes, and where the estimates of
+# both runs go wrong (window off the object, or depth too large: shrunk corner predictions).
+mkdir -p docs/eval/known_boxes
+"$bb8" eval --dataset "$lmo" --weights "$weights" --out docs/eval/known_boxes/results_lmo-dev.csv \
+    --known-boxes > docs/eval/known_boxes/eval.txt
+{
+  echo "## bb8 eval (segmentation): python3 scripts/localisation_errors.py docs/eval/results_lmo-dev.csv $lmo"
+  python3 scripts/localisation_errors.py docs/eval/results_lmo-dev.csv "$lmo"
+  echo
+  echo "## bb8 eval --known-boxes: python3 scripts/localisation_errors.py docs/eval/known_boxes/results_lmo-dev.csv $lmo"
+  python3 scripts/localisation_errors.py docs/eval/known_boxes/results_lmo-dev.csv "$lmo"
+} > docs/eval/localisation.txt
