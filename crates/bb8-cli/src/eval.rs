@@ -87,7 +87,7 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<(), CliError> {
     let net = Bb8::from_file(&args.weights)
         .map_err(|e| CliError::input(format!("{}: {e}", args.weights.display())))?;
     let ds = BopDataset::open(&args.dataset, &args.split)?;
-    let targets = ds.targets_bop19()?;
+    let targets = ds.targets()?;
     let known: BTreeSet<u32> = net.object_ids().into_iter().collect();
     // Target objects per image, restricted to the objects the weights know.
     let mut per_image: BTreeMap<(u32, u32), Vec<u32>> = BTreeMap::new();

@@ -193,11 +193,11 @@ fn check_inputs(
     results_path: &Path,
     estimates: &[BopEstimate],
 ) -> Result<(), CliError> {
-    let targets = dataset.targets_bop19()?;
+    let targets = dataset.targets()?;
     if targets.is_empty() {
         return Err(CliError::input(format!(
-            "{}: the file lists no target: nothing to score",
-            dataset.targets_bop19_path().display()
+            "{}: no target: nothing to score",
+            dataset.targets_source().display()
         )));
     }
     let models_info = dataset.models_info(ModelSet::ModelsEval)?;
@@ -233,6 +233,9 @@ fn recall_cell(v: f64) -> String {
     format!("{v:.RECALL_DECIMALS$}")
 }
 
+/// Said under the summary when the dataset has no targets file.
+const NO_TARGETS_FILE_NOTE: &str = "targets  no test_targets_bop19.json: every annotated object instance at least 10 % visible is a target\n\n";
+
 /// The printed report: a summary, the table and the mean time per image.
 pub fn render(report: &Report, args: &ScoreArgs, estimates: &[BopEstimate]) -> String {
     let images: BTreeSet<(u32, u32)> = estimates.iter().map(|e| (e.scene_id, e.im_id)).collect();
@@ -252,6 +255,13 @@ pub fn render(report: &Report, args: &ScoreArgs, estimates: &[BopEstimate]) -> S
         report.n_targets,
         report.obj_ids.len()
     ));
+    if !args
+        .dataset
+        .join(bb8_data::bop::TARGETS_BOP19_FILE)
+        .is_file()
+    {
+        text.push_str(NO_TARGETS_FILE_NOTE);
+    }
 
     let mut columns = vec![
         ("object", Align::Left),

@@ -430,14 +430,25 @@ fn dataset_without_targets_is_an_error() {
         &golden("megapose_lmo-dev.csv"),
         &["test_targets_bop19.json", "no target"],
     );
+}
 
+#[test]
+fn dataset_without_a_targets_file_scores_the_annotated_instances() {
+    let dir = TempDir::new("targets-from-gt");
+    let ds = lmo_copy(&dir);
     fs::remove_file(ds.join("test_targets_bop19.json")).unwrap();
-    assert_score_fails(
-        &dir,
-        &ds,
-        &golden("megapose_lmo-dev.csv"),
-        &["test_targets_bop19.json"],
-    );
+    let o = Command::new(env!("CARGO_BIN_EXE_bb8"))
+        .args(["score", "--dataset"])
+        .arg(&ds)
+        .arg("--results")
+        .arg(golden("megapose_lmo-dev.csv"))
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The 149 instances of the 20 images at least 10 % visible (the file lists 144).
+    assert!(out.contains("149 targets of 8 objects"), "{out}");
+    assert!(out.contains("no test_targets_bop19.json"), "{out}");
 }
 
 #[test]

@@ -145,8 +145,8 @@ pub fn evaluate(
             .map(|(id, _)| *id)
             .collect(),
     };
-    let targets = dataset.targets_bop19()?;
-    let targets_path = dataset.targets_bop19_path();
+    let targets = dataset.targets()?;
+    let targets_path = dataset.targets_source();
 
     // Targets by image, in file order.
     let mut targets_by_image: BTreeMap<(u32, u32), Vec<Target>> = BTreeMap::new();

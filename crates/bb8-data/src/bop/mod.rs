@@ -44,6 +44,10 @@ use crate::{DataError, Result};
 /// a rotation at all (zero, scaled, a reflection with det −1, garbage).
 pub const FILE_ROTATION_TOL: f64 = 0.1;
 
+/// Smallest visible fraction of an instance that counts as a target when a
+/// split has no targets file (BOP19 evaluates instances at least 10 % visible).
+pub const MIN_TARGET_VISIB_FRACT: f64 = 0.1;
+
 /// Which model folder.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ModelSet {
@@ -170,6 +174,54 @@ impl BopDataset {
     /// Reads the BOP19 targets.
     pub fn targets_bop19(&self) -> Result<Vec<Target>> {
         read_targets(self.targets_bop19_path())
+    }
+
+    /// Whether the dataset has a `test_targets_bop19.json`.
+    pub fn has_targets_file(&self) -> bool {
+        self.targets_bop19_path().is_file()
+    }
+
+    /// The targets to evaluate: those of `test_targets_bop19.json` when the
+    /// dataset has one ([`BopDataset::has_targets_file`]), else every object
+    /// of every annotated image of the split with its instances visible at
+    /// least [`MIN_TARGET_VISIB_FRACT`] (from `scene_gt.json` and
+    /// `scene_gt_info.json`), so that a split written by `bb8 synth` is
+    /// evaluated without one. An official targets file can hold fewer: LM-O's
+    /// lists 144 of the 149 instances of its 20 development images that pass
+    /// this rule.
+    pub fn targets(&self) -> Result<Vec<Target>> {
+        if self.has_targets_file() {
+            return self.targets_bop19();
+        }
+        let mut out = Vec::new();
+        for &scene_id in &self.scene_ids {
+            let scene = self.scene(scene_id)?;
+            for (&im_id, insts) in &scene.gt {
+                let mut counts: BTreeMap<u32, u32> = BTreeMap::new();
+                let infos = scene.gt_info.get(&im_id).map_or(&[][..], Vec::as_slice);
+                for (g, info) in insts.iter().zip(infos) {
+                    if info.visib_fract >= MIN_TARGET_VISIB_FRACT {
+                        *counts.entry(g.obj_id).or_default() += 1;
+                    }
+                }
+                out.extend(counts.into_iter().map(|(obj_id, inst_count)| Target {
+                    scene_id,
+                    im_id,
+                    obj_id,
+                    inst_count,
+                }));
+            }
+        }
+        Ok(out)
+    }
+
+    /// What [`BopDataset::targets`] reads: the targets file, or the split folder.
+    pub fn targets_source(&self) -> PathBuf {
+        if self.has_targets_file() {
+            self.targets_bop19_path()
+        } else {
+            self.root.join(&self.split)
+        }
     }
 
     /// `<root>/<split>/XXXXXX`.
