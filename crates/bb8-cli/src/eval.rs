@@ -36,7 +36,7 @@ Example:
 The printed table is bb8 score's for the written CSV. AR_VSD (the third BOP19 metric) needs
 the split's depth images and is not computed.")]
 pub struct EvalArgs {
-    /// BOP dataset folder (camera.json, models_eval/, test_targets_bop19.json, the split with rgb/)
+    /// BOP dataset folder (camera.json, models_eval/, test_targets_bop19.json or else every annotated instance at least 10 % visible, the split with rgb/)
     #[arg(long, value_name = "DIR")]
     dataset: PathBuf,
     /// Weights file (bb8 weights format)

@@ -52,7 +52,7 @@ per-object recalls. AR_MSSD and AR_MSPD average the recall over 10 thresholds ea
 Estimates for non-target images or objects are ignored, as bop_toolkit does. Estimates for an
 object that models_info.json does not list are an error (the file is for another dataset).")]
 pub struct ScoreArgs {
-    /// BOP dataset folder: camera.json, models_eval/, test_targets_bop19.json and the split folder
+    /// BOP dataset folder: camera.json, models_eval/, test_targets_bop19.json (without it: every annotated instance at least 10 % visible) and the split folder
     #[arg(long, value_name = "DIR")]
     pub dataset: PathBuf,
     /// BOP19 results CSV (scene_id,im_id,obj_id,score,R,t,time; R row-major, t in mm, time in s)
@@ -108,7 +108,7 @@ pub fn evaluate(
     if report.n_targets == 0 {
         return Err(CliError::input(format!(
             "{}: the targets select no ground-truth instance in split {}: nothing to score",
-            dataset.targets_bop19_path().display(),
+            dataset.targets_source().display(),
             args.split
         )));
     }
