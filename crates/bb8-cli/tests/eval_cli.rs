@@ -275,7 +275,7 @@ fn eval_csv_scores_the_same_with_bb8_score_and_writes_report_plot_overlays() {
     );
     let rows = |csv: &Path| std::fs::read_to_string(csv).unwrap().lines().count() - 1;
     let csv3 = dir.join("r3.csv");
-    bb8(&[
+    let base = [
         "eval",
         "--dataset",
         s(&ds),
@@ -283,18 +283,10 @@ fn eval_csv_scores_the_same_with_bb8_score_and_writes_report_plot_overlays() {
         s(&w),
         "--out",
         s(&csv3),
-    ]);
+    ];
+    bb8(&base);
     assert_eq!(rows(&csv3), 0);
-    let kb = bb8(&[
-        "eval",
-        "--dataset",
-        s(&ds),
-        "--weights",
-        s(&w),
-        "--out",
-        s(&csv3),
-        "--known-boxes",
-    ]);
+    let kb = bb8(&[&base[..], &["--known-boxes"]].concat());
     assert_eq!(rows(&csv3), 3);
     let kb_out = String::from_utf8_lossy(&kb.stdout);
     assert!(kb_out.contains("not a BOP result"), "{kb_out}");

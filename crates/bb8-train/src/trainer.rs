@@ -246,6 +246,22 @@ mod tests {
         (vm, report)
     }
 
+    /// Every variable's values, in name order.
+    fn var_values(vm: &VarMap) -> Vec<f32> {
+        let d = vm.data().lock().unwrap();
+        let mut keys: Vec<_> = d.keys().cloned().collect();
+        keys.sort();
+        keys.iter()
+            .flat_map(|k| {
+                d[k].as_tensor()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap()
+            })
+            .collect()
+    }
+
     #[test]
     fn learns_a_line() {
         let (_, r) = run(300, None);
@@ -298,21 +314,7 @@ mod tests {
         .unwrap();
         assert_eq!(r.resumed_from, 40);
         let (vm_full, _) = run(100, None);
-        let get = |vm: &VarMap| -> Vec<f32> {
-            let d = vm.data().lock().unwrap();
-            let mut keys: Vec<_> = d.keys().cloned().collect();
-            keys.sort();
-            keys.iter()
-                .flat_map(|k| {
-                    d[k].as_tensor()
-                        .flatten_all()
-                        .unwrap()
-                        .to_vec1::<f32>()
-                        .unwrap()
-                })
-                .collect()
-        };
-        assert_eq!(get(&vm_b), get(&vm_full));
+        assert_eq!(var_values(&vm_b), var_values(&vm_full));
         // Another config refuses the checkpoint.
         let vm_c = VarMap::new();
         let lin_c = candle_nn::linear(
@@ -340,20 +342,6 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("bb8-train-warm-{}", std::process::id()));
         let ckpt = Checkpoint::new(dir.join("lin.ckpt"));
         let (vm_a, _) = run(30, Some(&ckpt));
-        let params = |vm: &VarMap| -> Vec<f32> {
-            let d = vm.data().lock().unwrap();
-            let mut keys: Vec<_> = d.keys().cloned().collect();
-            keys.sort();
-            keys.iter()
-                .flat_map(|k| {
-                    d[k].as_tensor()
-                        .flatten_all()
-                        .unwrap()
-                        .to_vec1::<f32>()
-                        .unwrap()
-                })
-                .collect()
-        };
         // Another run's config: resuming refuses it, a warm start takes its variables.
         let vm_b = VarMap::new();
         let _lin = candle_nn::linear(
@@ -363,9 +351,9 @@ mod tests {
         )
         .unwrap();
         crate::init::kaiming_init(&vm_b, 9).unwrap();
-        assert_ne!(params(&vm_b), params(&vm_a));
+        assert_ne!(var_values(&vm_b), var_values(&vm_a));
         assert_eq!(ckpt.load_variables(&vm_b).unwrap(), 30);
-        assert_eq!(params(&vm_b), params(&vm_a));
+        assert_eq!(var_values(&vm_b), var_values(&vm_a));
         // A net of another shape is refused, naming the variable.
         let vm_c = VarMap::new();
         let _wide = candle_nn::linear(
