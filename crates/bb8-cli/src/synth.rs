@@ -11,7 +11,8 @@ use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 
 use bb8_data::synth::{
-    default_occluders, load_bop_objects, BackgroundBank, SceneConfig, SceneGenerator,
+    default_distractors, default_occluders, load_bop_objects, BackgroundBank, SceneConfig,
+    SceneGenerator,
 };
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -55,6 +56,10 @@ pub struct SynthArgs {
     /// Do not paste occluders
     #[arg(long)]
     no_occluders: bool,
+    /// Do not paste unlabelled clutter (other meshes and procedural boxes,
+    /// cylinders and ellipsoids anywhere in the frame)
+    #[arg(long)]
+    no_distractors: bool,
     /// Split folder name
     #[arg(long, default_value = "train_synth")]
     split: String,
@@ -81,15 +86,23 @@ pub fn run(args: &SynthArgs, out: &mut dyn Write) -> Result<(), CliError> {
         .clone()
         .unwrap_or_else(|| assets.join("backgrounds"));
     let backgrounds = BackgroundBank::load_dir(&bg_dir)?;
+    let others = default_occluders(&assets, &assets.join("lmo/models"), &ids)?;
+    let distractors = if args.no_distractors {
+        Vec::new()
+    } else {
+        default_distractors(&others)?
+    };
     let occluders = if args.no_occluders {
         Vec::new()
     } else {
-        default_occluders(&assets, &assets.join("lmo/models"), &ids)?
+        others
     };
     let cfg = SceneConfig::lmo();
     let k = cfg.k;
     let (w, h) = (cfg.width, cfg.height);
-    let gen = SceneGenerator::new(objects, occluders, backgrounds, cfg).map_err(CliError::input)?;
+    let gen = SceneGenerator::new(objects, occluders, backgrounds, cfg)
+        .map_err(CliError::input)?
+        .with_distractors(distractors);
 
     let parent = args
         .out

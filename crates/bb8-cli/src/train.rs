@@ -11,7 +11,8 @@ use bb8_candle::weights::NetConfig;
 use bb8_core::Symmetry;
 use bb8_data::bop::read_models_info;
 use bb8_data::synth::{
-    default_occluders, load_bop_objects, BackgroundBank, SceneConfig, SceneGenerator, WindowRule,
+    default_distractors, default_occluders, load_bop_objects, BackgroundBank, SceneConfig,
+    SceneGenerator, WindowRule,
 };
 use bb8_train::recipe::{meta_for, train_all, NetSteps, TrainPlan};
 use clap::Args;
@@ -139,7 +140,10 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
     let backgrounds = BackgroundBank::load_dir(&assets.join("backgrounds"))?;
     let occluders = default_occluders(&assets, &assets.join("lmo/models"), &args.objects)?;
     let cfg = SceneConfig::lmo().window(WindowRule::default().size_px(args.window_px));
-    let gen = SceneGenerator::new(objects, occluders, backgrounds, cfg).map_err(CliError::input)?;
+    let distractors = default_distractors(&occluders)?;
+    let gen = SceneGenerator::new(objects, occluders, backgrounds, cfg)
+        .map_err(CliError::input)?
+        .with_distractors(distractors);
     let n = args.objects.len();
     let corners = WindowNetConfig {
         input_px: args.window_px,

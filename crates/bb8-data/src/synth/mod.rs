@@ -6,6 +6,7 @@ pub mod augment;
 pub mod background;
 pub mod lighting;
 pub mod objects;
+pub mod primitives;
 pub mod rng;
 pub mod sampler;
 pub mod scene;
@@ -14,7 +15,8 @@ pub mod window;
 pub use augment::{augment, AugmentConfig};
 pub use background::BackgroundBank;
 pub use lighting::{Light, LightConfig};
-pub use objects::{default_occluders, load_bop_objects, object_name};
+pub use objects::{default_distractors, default_occluders, load_bop_objects, object_name};
+pub use primitives::primitive_distractors;
 pub use rng::Pcg32;
 pub use sampler::{PoseSampler, PoseSamplerConfig, ViewSphere};
 pub use scene::{

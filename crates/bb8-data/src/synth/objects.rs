@@ -231,6 +231,23 @@ pub fn default_occluders(
     load_occluders(&list)
 }
 
+/// Procedural distractors in the default set (see [`default_distractors`]).
+pub const DEFAULT_PRIMITIVE_DISTRACTORS: usize = 24;
+/// Seed of the default procedural distractors.
+const PRIMITIVE_SEED: u64 = 0x00bb_8d15;
+
+/// The default unlabelled clutter: the `occluders` (other meshes, LM-O
+/// objects that are not targets) plus [`DEFAULT_PRIMITIVE_DISTRACTORS`]
+/// procedural boxes, cylinders and ellipsoids.
+pub fn default_distractors(occluders: &[Occluder]) -> Result<Vec<Occluder>> {
+    let mut list = occluders.to_vec();
+    let prims =
+        super::primitives::primitive_distractors(DEFAULT_PRIMITIVE_DISTRACTORS, PRIMITIVE_SEED)
+            .map_err(|e| DataError::geom(Path::new("<procedural distractors>"), "distractor", e))?;
+    list.extend(prims);
+    Ok(list)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -129,6 +129,11 @@ pub struct SceneConfig {
     pub occluder_prob: f64,
     /// Largest hidden fraction of the object (paper §4.4: up to about 60 %).
     pub max_occlusion: f64,
+    /// Largest number of unlabelled distractors per sample (see
+    /// [`SceneGenerator::with_distractors`]).
+    pub max_distractors: usize,
+    /// Probability that a sample has distractors at all.
+    pub distractor_prob: f64,
 }
 
 impl SceneConfig {
@@ -151,6 +156,8 @@ impl SceneConfig {
             max_occluders: 2,
             occluder_prob: 0.6,
             max_occlusion: 0.6,
+            max_distractors: 4,
+            distractor_prob: 0.8,
         }
     }
 
@@ -313,6 +320,7 @@ impl Default for Perturbation {
 pub struct SceneGenerator {
     objects: Vec<SynthObject>,
     occluders: Vec<Occluder>,
+    distractors: Vec<Occluder>,
     backgrounds: BackgroundBank,
     cfg: SceneConfig,
     sampler: PoseSampler,
@@ -367,10 +375,22 @@ impl SceneGenerator {
         Ok(Self {
             objects,
             occluders,
+            distractors: Vec::new(),
             backgrounds,
             cfg,
             sampler,
         })
+    }
+
+    /// Adds unlabelled clutter: up to [`SceneConfig::max_distractors`]
+    /// meshes of `distractors` anywhere in a frame (at any depth, so they may
+    /// hide a target, whose visible mask then shrinks) and behind the object
+    /// in a window, never counted as a target. Without them every rendered
+    /// surface in a frame is a target.
+    #[must_use]
+    pub fn with_distractors(mut self, distractors: Vec<Occluder>) -> Self {
+        self.distractors = distractors;
+        self
     }
 
     /// The objects.
@@ -443,6 +463,13 @@ impl SceneGenerator {
                 render(&mesh_ref(&occ.mesh)?, &pose, &reg.k, &mut t, &cfg)?;
             }
         }
+        let frame_box = Box2 {
+            u_min: 0.0,
+            v_min: 0.0,
+            u_max: w as f64,
+            v_max: h as f64,
+        };
+        self.paste_distractors(&mut rng, &mut reg, light, &frame_box, None)?;
         for (n, inst) in instances.iter_mut().enumerate() {
             let id = (n + 1) as u16;
             let all = &all_masks[n];
@@ -585,6 +612,15 @@ impl SceneGenerator {
         if px_all == 0 {
             return Err(GeomError::Degenerate);
         }
+        // Clutter behind the object, around it in the region.
+        let around = Box2 {
+            u_min: region.origin_px.x,
+            v_min: region.origin_px.y,
+            u_max: region.origin_px.x + region_side,
+            v_max: region.origin_px.y + region_side,
+        };
+        let behind_mm = pose.cam_t_obj.z + 0.5 * obj.diameter_mm;
+        self.paste_distractors(rng, &mut reg, light, &around, Some(behind_mm))?;
         // Occluders: keep the object at least (1 − max_occlusion) visible.
         if !self.occluders.is_empty() && rng.chance(self.cfg.occluder_prob) {
             let n_occ = 1 + rng.below(self.cfg.max_occluders.max(1));
@@ -691,6 +727,55 @@ impl SceneGenerator {
         reg.depth.fill(0.0);
         reg.ids.fill(NO_ID);
         reg.mask.fill(0);
+    }
+
+    /// Renders 1..=`max_distractors` distractors (with probability
+    /// `distractor_prob`) centred at uniform image points of `area_px`, at a
+    /// depth from the pose prior or, with `behind_mm`, beyond that depth.
+    fn paste_distractors(
+        &self,
+        rng: &mut Pcg32,
+        reg: &mut Region,
+        light: Lighting,
+        area_px: &Box2,
+        behind_mm: Option<f64>,
+    ) -> Result<(), GeomError> {
+        if self.distractors.is_empty()
+            || self.cfg.max_distractors == 0
+            || !rng.chance(self.cfg.distractor_prob)
+        {
+            return Ok(());
+        }
+        let n = 1 + rng.below(self.cfg.max_distractors);
+        let cfg = RenderConfig::default().lighting(light).object_id(NO_ID);
+        for _ in 0..n {
+            let d = &self.distractors[rng.below(self.distractors.len())];
+            let uv = Point2::new(
+                rng.uniform(area_px.u_min, area_px.u_max),
+                rng.uniform(area_px.v_min, area_px.v_max),
+            );
+            let z = match behind_mm {
+                Some(z0) => z0 + d.radius_mm + rng.uniform(0.0, 400.0),
+                None => self.sampler.distance_mm(rng),
+            }
+            .max(4.0 * d.radius_mm.max(10.0));
+            let pose = place_at(
+                Rotation3::from_axis_angle(
+                    &rng.unit_vector(),
+                    rng.uniform(0.0, core::f64::consts::TAU),
+                ),
+                &uv,
+                z,
+                &self.cfg.k,
+            );
+            let (rw, rh) = (reg.w, reg.h);
+            let mut t = RenderTarget::new(rw, rh)
+                .with_depth(&mut reg.depth)
+                .with_rgb(&mut reg.rgb)
+                .with_ids(&mut reg.ids);
+            render(&mesh_ref(&d.mesh)?, &pose, &reg.k, &mut t, &cfg)?;
+        }
+        Ok(())
     }
 
     /// A pose for an occluder between the camera and the object, near the
@@ -1019,6 +1104,56 @@ mod tests {
         let cov = f.coverage(0, 640, 480, 64, 48);
         let covered: f32 = cov.iter().sum::<f32>() * 100.0;
         assert!((covered - inst.px_count_visib as f32).abs() < 1.0);
+    }
+
+    fn cluttered(max_distractors: usize) -> SceneGenerator {
+        let mut cfg = SceneConfig::lmo().augment(AugmentConfig::none());
+        cfg.max_distractors = max_distractors;
+        cfg.distractor_prob = 1.0;
+        let prims = super::super::primitives::primitive_distractors(6, 1).unwrap();
+        SceneGenerator::new(
+            vec![cube(Symmetry::None)],
+            vec![],
+            BackgroundBank::default(),
+            cfg,
+        )
+        .unwrap()
+        .with_distractors(prims)
+    }
+
+    #[test]
+    fn frame_distractors_are_rendered_unlabelled_and_may_hide_targets() {
+        let g = cluttered(8);
+        let (mut hidden, mut clutter_px) = (0, 0);
+        for i in 0..20 {
+            let f = g.frame(5, i, &[0]).unwrap();
+            let inst = &f.instances[0];
+            hidden += usize::from(inst.px_count_visib < inst.px_count_all);
+            // Grey background (128) elsewhere: other colours off the target
+            // are distractor pixels, and they carry no id.
+            clutter_px += (0..640 * 480)
+                .filter(|&p| f.visible[p] == 0 && f.rgb[3 * p..3 * p + 3] != [128; 3])
+                .count();
+            assert!(f.visible.iter().all(|&v| v <= 1));
+        }
+        assert!(hidden > 0, "some target hidden by clutter");
+        assert!(clutter_px > 10_000, "clutter drawn: {clutter_px} px");
+    }
+
+    #[test]
+    fn window_distractors_stay_behind_the_object() {
+        let (g, plain) = (cluttered(4), generator(Symmetry::None));
+        let mut differs = 0;
+        for i in 0..10 {
+            let s = g.window(2, i, 0).unwrap();
+            assert!((s.visib_fract - 1.0).abs() < 1e-12, "nothing hides it");
+            let p = plain.window(2, i, 0).unwrap();
+            differs += usize::from(s.rgb != p.rgb);
+        }
+        assert!(differs > 0);
+        assert_eq!(cluttered(0).window(2, 0, 0).unwrap().rgb, {
+            plain.window(2, 0, 0).unwrap().rgb
+        });
     }
 
     #[test]
