@@ -81,6 +81,39 @@ fn synth_writes_a_bop_set_and_refuses_to_overwrite() {
 }
 
 #[test]
+fn synth_without_occluders_or_clutter_leaves_single_objects_fully_visible() {
+    let out = tmp("synth-bare");
+    let o = bb8(&[
+        "synth",
+        "--objects",
+        "5",
+        "--count",
+        "3",
+        "--per-image",
+        "1",
+        "--no-occluders",
+        "--no-distractors",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let info: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("train_synth/000000/scene_gt_info.json")).unwrap(),
+    )
+    .unwrap();
+    let fracts: Vec<f64> = info
+        .as_object()
+        .unwrap()
+        .values()
+        .flat_map(|v| v.as_array().unwrap().clone())
+        .map(|i| i["visib_fract"].as_f64().unwrap())
+        .collect();
+    assert_eq!(fracts.len(), 3);
+    assert!(fracts.iter().all(|&f| f == 1.0), "{fracts:?}");
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
 fn synth_and_train_reject_bad_input_without_leaving_files() {
     let out = tmp("bad");
     let o = bb8(&[

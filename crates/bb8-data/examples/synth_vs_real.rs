@@ -11,9 +11,10 @@ use std::path::{Path, PathBuf};
 
 use bb8_core::resample::resample_rgb8;
 use bb8_core::window::Window;
-use bb8_core::{project_corners, Box2};
+use bb8_core::Box2;
 use bb8_data::synth::{
-    default_occluders, load_bop_objects, BackgroundBank, SceneConfig, SceneGenerator, WindowRule,
+    default_distractors, default_occluders, load_bop_objects, BackgroundBank, SceneConfig,
+    SceneGenerator, WindowRule,
 };
 use bb8_data::BopDataset;
 
@@ -28,11 +29,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let models = assets.join("lmo/models");
     let ids = [1u32, 5, 6, 8, 9, 10, 11, 12];
     let objects = load_bop_objects(&models, Some(&ids))?;
-    let occ = default_occluders(&assets, &models, &[])?;
+    // As `bb8 train` builds it: the targets are not occluders, clutter everywhere.
+    let occ = default_occluders(&assets, &models, &ids)?;
+    let clutter = default_distractors(&occ)?;
     let bg = BackgroundBank::load_dir(&assets.join("backgrounds"))?;
     let rule = WindowRule::default().size_px(TILE);
     let cfg = SceneConfig::lmo().window(rule);
-    let gen = SceneGenerator::new(objects, occ, bg, cfg).map_err(|e| e.to_string())?;
+    let gen = SceneGenerator::new(objects, occ, bg, cfg)
+        .map_err(|e| e.to_string())?
+        .with_distractors(clutter);
     let ds = BopDataset::open(&lmo, "test")?;
     let scene = ds.scene(2)?;
     let cols = SYNTH_PER_OBJECT + 1;
@@ -53,11 +58,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let vb = scene.gt_info[&b.0][b.1].visib_fract;
                 va.total_cmp(&vb)
             });
-        if let Some((im, _, g)) = best {
+        if let Some((im, n, _)) = best {
             let img = image::open(ds.rgb_path(2, im))?.to_rgb8();
-            let k = bb8_core::Intrinsics::from_k_row_major(&scene.camera[&im].cam_k)?;
-            let obj = &gen.objects()[row];
-            let b = Box2::from_points(&project_corners(&obj.bbox, &g.pose(), &k)?)?;
+            // The window the pipeline takes: around the visible silhouette's box, as the
+            // training windows are (not the larger box of the projected 3D corners).
+            let [x, y, w, h] = scene.gt_info[&im][n].bbox_visib.map(|v| v as f64);
+            let b = Box2 {
+                u_min: x,
+                v_min: y,
+                u_max: x + w,
+                v_max: y + h,
+            };
             let side = rule.margin * b.width().max(b.height());
             let w = Window::centered(&b.center(), side, TILE)?;
             let mut rgb = vec![0u8; TILE * TILE * 3];
