@@ -124,10 +124,15 @@ fn eval_csv_scores_the_same_with_bb8_score_and_writes_report_plot_overlays() {
     std::fs::create_dir_all(&dir).unwrap();
     let ds = synthetic_dataset(&dir);
     let w = dir.join("ape.safetensors");
+    // A net trained for 2 steps gives near-random corners, which EPnP may put behind the
+    // camera (then that image has no estimate); with this seed each of the 3 images gets one,
+    // which the per-row checks below need.
     bb8(&[
         "train",
         "--objects",
         "1",
+        "--seed",
+        "2",
         "--seg-steps",
         "2",
         "--corner-steps",
