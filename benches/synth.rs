@@ -1,5 +1,6 @@
 //! Synthetic training data speed (issue: windows of 128×128 at ≥ 500 per
-//! second per core, full frames at ≥ 50 per second per core).
+//! second per core, full frames at ≥ 50 per second per core), with the
+//! occluders and the unlabelled clutter that `bb8 train` samples.
 //!
 //! `cargo bench -p bb8-benches --bench synth`; with `BB8_BENCH_CLOCK=thread_cpu`
 //! the benchmarking thread's CPU time instead of wall time (benches/clock.rs).
@@ -9,7 +10,8 @@
 use std::path::Path;
 
 use bb8_data::synth::{
-    default_occluders, load_bop_objects, BackgroundBank, SceneConfig, SceneGenerator, WindowRule,
+    default_distractors, default_occluders, load_bop_objects, BackgroundBank, SceneConfig,
+    SceneGenerator, WindowRule,
 };
 use criterion::measurement::Measurement;
 use criterion::Criterion;
@@ -24,6 +26,7 @@ fn generator(window_px: usize) -> SceneGenerator {
     let objects =
         load_bop_objects(&models, Some(&[1, 5, 6, 8, 9, 10, 11, 12])).expect("LM-O models");
     let occluders = default_occluders(&assets, &models, &[1]).expect("occluders");
+    let clutter = default_distractors(&occluders).expect("distractors");
     let backgrounds = BackgroundBank::load_dir(&assets.join("backgrounds")).expect("backgrounds");
     let rule = WindowRule::default().size_px(window_px);
     SceneGenerator::new(
@@ -33,6 +36,7 @@ fn generator(window_px: usize) -> SceneGenerator {
         SceneConfig::lmo().window(rule),
     )
     .expect("generator")
+    .with_distractors(clutter)
 }
 
 fn bench<M: Measurement>(c: &mut Criterion<M>, name: &str) {
