@@ -255,11 +255,7 @@ pub fn render(report: &Report, args: &ScoreArgs, estimates: &[BopEstimate]) -> S
         report.n_targets,
         report.obj_ids.len()
     ));
-    if !args
-        .dataset
-        .join(bb8_data::bop::TARGETS_BOP19_FILE)
-        .is_file()
-    {
+    if !bb8_data::bop::targets_bop19_path_in(&args.dataset).is_file() {
         text.push_str(NO_TARGETS_FILE_NOTE);
     }
 

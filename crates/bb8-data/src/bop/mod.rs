@@ -33,7 +33,7 @@ pub use models_info::{
 pub use scene::{
     read_scene_camera, read_scene_gt, read_scene_gt_info, GtInfo, GtInstance, ImageCamera,
 };
-pub use targets::{read_targets, Target, TARGETS_BOP19_FILE};
+pub use targets::{read_targets, targets_bop19_path_in, Target, TARGETS_BOP19_FILE};
 
 use crate::{DataError, Result};
 
@@ -168,7 +168,7 @@ impl BopDataset {
 
     /// `<root>/test_targets_bop19.json`.
     pub fn targets_bop19_path(&self) -> PathBuf {
-        self.root.join(TARGETS_BOP19_FILE)
+        targets_bop19_path_in(&self.root)
     }
 
     /// Reads the BOP19 targets.

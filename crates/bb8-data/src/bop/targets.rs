@@ -2,13 +2,18 @@
 //! and how many instances of each, must be localised in which image.
 
 use std::collections::BTreeSet;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use super::json::{self, At};
 use crate::Result;
 
 /// File name of the BOP19 targets at the dataset root.
 pub const TARGETS_BOP19_FILE: &str = "test_targets_bop19.json";
+
+/// `<dataset_root>/test_targets_bop19.json`.
+pub fn targets_bop19_path_in(dataset_root: &Path) -> PathBuf {
+    dataset_root.join(TARGETS_BOP19_FILE)
+}
 
 /// One BOP19 target: `inst_count` instances of `obj_id` in one image.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]

@@ -34,6 +34,14 @@ use crate::mesh::Mesh;
 const NO_ID: u16 = 0;
 /// Tries to place occluders so that the object stays visible enough.
 const OCCLUDER_TRIES: usize = 4;
+/// Depth range behind the object over which window clutter is spread \[mm\].
+const CLUTTER_BEHIND_SPREAD_MM: f64 = 400.0;
+
+/// Nearest depth at which a pasted mesh of radius `radius_mm` is placed
+/// \[mm\]: 4 radii (at least 40 mm), so it is never huge or clipped.
+fn nearest_paste_depth_mm(radius_mm: f64) -> f64 {
+    4.0 * radius_mm.max(10.0)
+}
 /// Render resolution relative to the net window when the region is larger
 /// than the window: 2 samples per window pixel, averaged by the resampler
 /// as the run-time resampler averages real pixels.
@@ -755,10 +763,10 @@ impl SceneGenerator {
                 rng.uniform(area_px.v_min, area_px.v_max),
             );
             let z = match behind_mm {
-                Some(z0) => z0 + d.radius_mm + rng.uniform(0.0, 400.0),
+                Some(z0) => z0 + d.radius_mm + rng.uniform(0.0, CLUTTER_BEHIND_SPREAD_MM),
                 None => self.sampler.distance_mm(rng),
             }
-            .max(4.0 * d.radius_mm.max(10.0));
+            .max(nearest_paste_depth_mm(d.radius_mm));
             let pose = place_at(
                 Rotation3::from_axis_angle(
                     &rng.unit_vector(),
@@ -768,8 +776,7 @@ impl SceneGenerator {
                 z,
                 &self.cfg.k,
             );
-            let (rw, rh) = (reg.w, reg.h);
-            let mut t = RenderTarget::new(rw, rh)
+            let mut t = RenderTarget::new(reg.w, reg.h)
                 .with_depth(&mut reg.depth)
                 .with_rgb(&mut reg.rgb)
                 .with_ids(&mut reg.ids);
@@ -789,8 +796,7 @@ impl SceneGenerator {
     ) -> ObjToCam {
         let z_obj = obj_pose.cam_t_obj.z;
         let gap = obj_diameter_mm * 0.5 + occ.radius_mm + rng.uniform(0.0, 150.0);
-        let near = 4.0 * occ.radius_mm.max(10.0);
-        let z = (z_obj - gap).max(near);
+        let z = (z_obj - gap).max(nearest_paste_depth_mm(occ.radius_mm));
         // Lateral offset (at the occluder's depth) of up to the two radii.
         let reach = (obj_diameter_mm * 0.5 * z / z_obj + occ.radius_mm) * 0.9;
         let dir = rng.uniform(0.0, core::f64::consts::TAU);
