@@ -124,26 +124,13 @@ fn eval_csv_scores_the_same_with_bb8_score_and_writes_report_plot_overlays() {
     std::fs::create_dir_all(&dir).unwrap();
     let ds = synthetic_dataset(&dir);
     let w = dir.join("ape.safetensors");
-    // A net trained for 2 steps gives near-random corners, which EPnP may put behind the
-    // camera (then that image has no estimate); with this seed each of the 3 images gets one,
-    // which the per-row checks below need.
-    bb8(&[
-        "train",
-        "--objects",
-        "1",
-        "--seed",
-        "2",
-        "--seg-steps",
-        "2",
-        "--corner-steps",
-        "2",
-        "--batch",
-        "2",
-        "--val-samples",
-        "2",
-        "--out",
-        s(&w),
-    ]);
+    // The shipped LM-O set (a copy: the test edits its thresholds), whose
+    // corners are box-like, so EPnP gives every image a pose in front of the
+    // camera, which the per-row checks below need. (A net trained here for
+    // a couple of steps gives near-random corners that EPnP may put behind the
+    // camera, and which images lose their row then changed with every change
+    // of the training samples.)
+    std::fs::copy(repo().join("assets/weights/bb8-lmo.safetensors"), &w).unwrap();
     set_thresholds(
         &w,
         r#"{"tau_coarse":0.0,"tau_fine":0.0,"min_coarse_cells":1}"#,

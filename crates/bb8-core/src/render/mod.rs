@@ -91,6 +91,12 @@ impl<'a> MeshRef<'a> {
         })
     }
 
+    /// Number of vertices (the least length of a vertex scratch buffer, see
+    /// [`RenderTarget::with_vertex_scratch`]).
+    pub fn vertex_count(&self) -> usize {
+        self.positions_mm.len()
+    }
+
     /// Adds per-vertex colours (one per vertex, else
     /// [`GeomError::LengthMismatch`]).
     pub fn with_colors(mut self, colors_rgb: &'a [[u8; 3]]) -> Result<Self, GeomError> {

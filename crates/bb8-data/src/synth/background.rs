@@ -81,10 +81,30 @@ impl BackgroundBank {
     /// side), random position, random left-right flip, bilinear resampling.
     /// Does nothing if the bank is empty or the buffer has the wrong size.
     pub fn sample_into(&self, rng: &mut Pcg32, out: &mut [u8], out_w: usize, out_h: usize) {
-        if self.images.is_empty() || out_w == 0 || out_h == 0 || out.len() != out_w * out_h * 3 {
+        if out.len() != out_w * out_h * 3 {
             return;
         }
-        let photo = &self.images[rng.below(self.images.len())];
+        if let Some(crop) = self.draw(rng, out_w, out_h) {
+            let all = PixelRect {
+                x0: 0,
+                y0: 0,
+                w: out_w,
+                h: out_h,
+            };
+            self.paint(&crop, &all, out, |_| true);
+        }
+    }
+
+    /// Draws the crop that [`sample_into`](Self::sample_into) would paint on
+    /// an `out_w × out_h` image (the same random draws), to paint only part
+    /// of it later with [`paint`](Self::paint). `None` if the bank is empty
+    /// or a size is zero.
+    pub fn draw(&self, rng: &mut Pcg32, out_w: usize, out_h: usize) -> Option<BackgroundCrop> {
+        if self.images.is_empty() || out_w == 0 || out_h == 0 {
+            return None;
+        }
+        let index = rng.below(self.images.len());
+        let photo = &self.images[index];
         let aspect = out_w as f64 / out_h as f64;
         // Largest crop of the output's aspect that fits in the photo.
         let (max_w, max_h) = if photo.width as f64 / photo.height as f64 > aspect {
@@ -97,18 +117,97 @@ impl BackgroundBank {
         let x0 = rng.uniform(0.0, (photo.width as f64 - cw).max(0.0));
         let y0 = rng.uniform(0.0, (photo.height as f64 - ch).max(0.0));
         let flip = rng.chance(0.5);
-        resample_bilinear(
-            photo,
+        Some(BackgroundCrop {
+            photo: index,
             x0,
             y0,
-            cw / out_w as f64,
-            ch / out_h as f64,
+            sx: cw / out_w as f64,
+            sy: ch / out_h as f64,
             flip,
-            out,
             out_w,
-            out_h,
-        );
+        })
     }
+
+    /// Paints the pixels of `rect` (of the image `crop` was drawn for) where
+    /// `paint_px(i)` holds, `i` being the row-major index of the pixel in
+    /// that image, into `out` (`rect.w × rect.h × 3`, row-major). Each
+    /// painted pixel gets the bytes [`sample_into`](Self::sample_into) gives
+    /// it. Does nothing if `out` has the wrong size or `crop` is not of this
+    /// bank.
+    pub fn paint(
+        &self,
+        crop: &BackgroundCrop,
+        rect: &PixelRect,
+        out: &mut [u8],
+        paint_px: impl Fn(usize) -> bool,
+    ) {
+        let Some(photo) = self.images.get(crop.photo) else {
+            return;
+        };
+        if out.len() != rect.w * rect.h * 3 || rect.x0 + rect.w > crop.out_w {
+            return;
+        }
+        let max_x = (photo.width - 1) as f64;
+        let max_y = (photo.height - 1) as f64;
+        // Per-column source index and weight, computed once.
+        let cols: Vec<(usize, f32)> = (rect.x0..rect.x0 + rect.w)
+            .map(|x| {
+                let xd = if crop.flip { crop.out_w - 1 - x } else { x };
+                let u = (crop.x0 + (xd as f64 + 0.5) * crop.sx - 0.5).clamp(0.0, max_x);
+                let i = (u.floor() as usize).min(photo.width - 2);
+                (i, (u - i as f64) as f32)
+            })
+            .collect();
+        let row_px = photo.width * 3;
+        for (y, orow) in (rect.y0..).zip(out.chunks_exact_mut(rect.w * 3)) {
+            let v = (crop.y0 + (y as f64 + 0.5) * crop.sy - 0.5).clamp(0.0, max_y);
+            let j = (v.floor() as usize).min(photo.height - 2);
+            let wy = (v - j as f64) as f32;
+            let r0 = &photo.rgb[j * row_px..(j + 1) * row_px];
+            let r1 = &photo.rgb[(j + 1) * row_px..(j + 2) * row_px];
+            let first = y * crop.out_w + rect.x0;
+            for (x, (&(i, wx), px)) in cols.iter().zip(orow.chunks_exact_mut(3)).enumerate() {
+                if !paint_px(first + x) {
+                    continue;
+                }
+                for (c, o) in px.iter_mut().enumerate() {
+                    let a = f32::from(r0[i * 3 + c]);
+                    let b = f32::from(r0[i * 3 + 3 + c]);
+                    let cc = f32::from(r1[i * 3 + c]);
+                    let d = f32::from(r1[i * 3 + 3 + c]);
+                    let top = a + (b - a) * wx;
+                    let bot = cc + (d - cc) * wx;
+                    *o = (top + (bot - top) * wy + 0.5) as u8;
+                }
+            }
+        }
+    }
+}
+
+/// A crop of one photo of a [`BackgroundBank`] mapped onto an image (from
+/// [`BackgroundBank::draw`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BackgroundCrop {
+    photo: usize,
+    x0: f64,
+    y0: f64,
+    sx: f64,
+    sy: f64,
+    flip: bool,
+    out_w: usize,
+}
+
+/// A rectangle of image pixels: columns `x0..x0 + w`, rows `y0..y0 + h`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PixelRect {
+    /// First column \[px\].
+    pub x0: usize,
+    /// First row \[px\].
+    pub y0: usize,
+    /// Width \[px\].
+    pub w: usize,
+    /// Height \[px\].
+    pub h: usize,
 }
 
 fn collect_images(dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
@@ -129,52 +228,6 @@ fn collect_images(dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
         }
     }
     Ok(())
-}
-
-/// Samples `out` from `photo` at source position `x0 + (x + 0.5)·sx − 0.5`
-/// (pixel-centre aligned), bilinear, edges clamped.
-#[allow(clippy::too_many_arguments)]
-fn resample_bilinear(
-    photo: &Photo,
-    x0: f64,
-    y0: f64,
-    sx: f64,
-    sy: f64,
-    flip: bool,
-    out: &mut [u8],
-    out_w: usize,
-    out_h: usize,
-) {
-    let max_x = (photo.width - 1) as f64;
-    let max_y = (photo.height - 1) as f64;
-    // Per-column source index and weight, computed once.
-    let cols: Vec<(usize, f32)> = (0..out_w)
-        .map(|x| {
-            let xd = if flip { out_w - 1 - x } else { x };
-            let u = (x0 + (xd as f64 + 0.5) * sx - 0.5).clamp(0.0, max_x);
-            let i = (u.floor() as usize).min(photo.width - 2);
-            (i, (u - i as f64) as f32)
-        })
-        .collect();
-    for y in 0..out_h {
-        let v = (y0 + (y as f64 + 0.5) * sy - 0.5).clamp(0.0, max_y);
-        let j = (v.floor() as usize).min(photo.height - 2);
-        let wy = (v - j as f64) as f32;
-        let r0 = &photo.rgb[j * photo.width * 3..(j + 1) * photo.width * 3];
-        let r1 = &photo.rgb[(j + 1) * photo.width * 3..(j + 2) * photo.width * 3];
-        let orow = &mut out[y * out_w * 3..(y + 1) * out_w * 3];
-        for (x, &(i, wx)) in cols.iter().enumerate() {
-            for c in 0..3 {
-                let a = f32::from(r0[i * 3 + c]);
-                let b = f32::from(r0[i * 3 + 3 + c]);
-                let cc = f32::from(r1[i * 3 + c]);
-                let d = f32::from(r1[i * 3 + 3 + c]);
-                let top = a + (b - a) * wx;
-                let bot = cc + (d - cc) * wx;
-                orow[x * 3 + c] = (top + (bot - top) * wy + 0.5) as u8;
-            }
-        }
-    }
 }
 
 #[cfg(test)]
@@ -210,6 +263,43 @@ mod tests {
         assert!(a
             .chunks_exact(3)
             .all(|p| p[2] == 7 && p[0] <= 252 && p[1] <= 235));
+    }
+
+    #[test]
+    fn painting_a_rect_gives_the_bytes_of_the_whole_crop() {
+        let (w, h) = (61usize, 47usize);
+        let rgb: Vec<u8> = (0..w * h * 3).map(|i| (i * 7 % 251) as u8).collect();
+        let mut bank = BackgroundBank::default();
+        bank.push_rgb(w, h, rgb).unwrap();
+        for seed in 0..8 {
+            let (ow, oh) = (40usize, 30usize);
+            let mut whole = vec![0u8; ow * oh * 3];
+            bank.sample_into(&mut Pcg32::new(seed, 1), &mut whole, ow, oh);
+            let crop = bank.draw(&mut Pcg32::new(seed, 1), ow, oh).unwrap();
+            let rect = PixelRect {
+                x0: 5,
+                y0: 9,
+                w: 21,
+                h: 13,
+            };
+            // Every other pixel painted, the rest left at 1.
+            let mut part = vec![1u8; rect.w * rect.h * 3];
+            bank.paint(&crop, &rect, &mut part, |i| i.is_multiple_of(2));
+            for y in 0..rect.h {
+                for x in 0..rect.w {
+                    let i = (rect.y0 + y) * ow + rect.x0 + x;
+                    let got = &part[(y * rect.w + x) * 3..][..3];
+                    if i.is_multiple_of(2) {
+                        assert_eq!(got, &whole[i * 3..i * 3 + 3], "seed {seed} px {x},{y}");
+                    } else {
+                        assert_eq!(got, &[1, 1, 1]);
+                    }
+                }
+            }
+        }
+        assert!(BackgroundBank::default()
+            .draw(&mut Pcg32::new(0, 0), 4, 4)
+            .is_none());
     }
 
     #[test]

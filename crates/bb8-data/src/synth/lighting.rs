@@ -81,10 +81,14 @@ pub struct LightConfig {
 }
 
 impl Default for LightConfig {
+    /// Ambient 0.3–0.8 plus directional 0.3–1.0 at 3000–8000 K: about the
+    /// scanned vertex colours (intensity ≈ 1) give the middle of the range,
+    /// and the brightest draws saturate light surfaces, as a camera exposed
+    /// for a darker scene does.
     fn default() -> Self {
         Self {
-            ambient: (0.25, 0.6),
-            diffuse: (0.3, 0.9),
+            ambient: (0.3, 0.8),
+            diffuse: (0.3, 1.0),
             kelvin: (3000.0, 8000.0),
             max_angle_from_camera_deg: 75.0,
         }
@@ -134,7 +138,10 @@ mod tests {
             let l = cfg.sample(&mut rng);
             assert!((l.dir_cam.norm() - 1.0).abs() < 1e-12);
             assert!(-l.dir_cam.z >= cos_max - 1e-12);
-            assert!(l.ambient_rgb.iter().all(|&v| (0.0..=0.6).contains(&v)));
+            assert!(l
+                .ambient_rgb
+                .iter()
+                .all(|&v| (0.0..=cfg.ambient.1).contains(&v)));
         }
     }
 }

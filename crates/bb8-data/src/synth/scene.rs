@@ -16,14 +16,14 @@
 
 use bb8_core::mirror::mirror_corners;
 use bb8_core::nalgebra::{Point2, Point3, Rotation3, Vector3};
-use bb8_core::render::{render, Lighting, MeshRef, RenderConfig, RenderTarget};
+use bb8_core::render::{render, Lighting, MeshRef, RenderConfig, RenderTarget, VertexScratch};
 use bb8_core::resample::{resample_rgb8, ResampleSpec};
 use bb8_core::symmetry::PoseRange;
 use bb8_core::window::Window;
 use bb8_core::{project_corners, Bbox3, Box2, Corners2, GeomError, Intrinsics, ObjToCam, Symmetry};
 
 use super::augment::{augment, AugmentConfig};
-use super::background::BackgroundBank;
+use super::background::{BackgroundBank, BackgroundCrop, PixelRect};
 use super::lighting::LightConfig;
 use super::rng::Pcg32;
 use super::sampler::{place_at, PoseSampler, PoseSamplerConfig};
@@ -42,10 +42,14 @@ const CLUTTER_BEHIND_SPREAD_MM: f64 = 400.0;
 fn nearest_paste_depth_mm(radius_mm: f64) -> f64 {
     4.0 * radius_mm.max(10.0)
 }
-/// Render resolution relative to the net window when the region is larger
-/// than the window: 2 samples per window pixel, averaged by the resampler
-/// as the run-time resampler averages real pixels.
-const RENDER_OVERSAMPLE: f64 = 2.0;
+/// Render resolution of a window's region relative to the net window (when
+/// that is not finer than the image): 5/3 region pixels per window pixel,
+/// averaged by the resampler (2 × 2 bilinear samples per window pixel) as
+/// it averages real pixels at run time. 5/3 is the least that the earlier
+/// rule (3 × the window side over the region that holds every jittered
+/// window, 1.67–2.5 per window pixel) gave; every window now gets it, and
+/// the regions have 2/3 as many pixels on average.
+const WINDOW_OVERSAMPLE: f64 = 5.0 / 3.0;
 
 /// A training object: its mesh, 3D box, diameter and symmetry.
 #[derive(Debug, Clone)]
@@ -343,6 +347,16 @@ struct Region {
     depth: Vec<f32>,
     ids: Vec<u16>,
     mask: Vec<u8>,
+    /// The renderer's vertex scratch, grown to the largest mesh drawn.
+    verts: Vec<VertexScratch>,
+}
+
+/// `verts` grown to at least one entry per vertex of `mesh`.
+fn verts_for<'v>(verts: &'v mut Vec<VertexScratch>, mesh: &MeshRef<'_>) -> &'v mut [VertexScratch] {
+    if verts.len() < mesh.vertex_count() {
+        verts.resize(mesh.vertex_count(), VertexScratch::default());
+    }
+    verts
 }
 
 impl Region {
@@ -355,6 +369,7 @@ impl Region {
             depth: vec![0.0; w * h],
             ids: vec![NO_ID; w * h],
             mask: vec![0; w * h],
+            verts: Vec::new(),
         }
     }
 }
@@ -436,12 +451,14 @@ impl SceneGenerator {
             let cfg = RenderConfig::default()
                 .lighting(light)
                 .object_id((n + 1) as u16);
+            let mesh = obj.mesh_ref()?;
             let mut t = RenderTarget::new(w, h)
                 .with_mask(&mut reg.mask)
                 .with_depth(&mut reg.depth)
                 .with_rgb(&mut reg.rgb)
-                .with_ids(&mut reg.ids);
-            render(&obj.mesh_ref()?, &pose, &reg.k, &mut t, &cfg)?;
+                .with_ids(&mut reg.ids)
+                .with_vertex_scratch(verts_for(&mut reg.verts, &mesh));
+            render(&mesh, &pose, &reg.k, &mut t, &cfg)?;
             all_masks.push(reg.mask.clone());
             instances.push(FrameInstance {
                 obj_id: obj.obj_id,
@@ -463,12 +480,14 @@ impl SceneGenerator {
                 let occ = &self.occluders[rng.below(self.occluders.len())];
                 let pose = self.occluder_pose(&mut rng, &target.pose, obj.diameter_mm, occ);
                 let cfg = RenderConfig::default().lighting(light).object_id(NO_ID);
+                let mesh = mesh_ref(&occ.mesh)?;
                 let mut t = RenderTarget::new(w, h)
                     .with_depth(&mut reg.depth)
                     .with_rgb(&mut reg.rgb)
-                    .with_ids(&mut reg.ids);
+                    .with_ids(&mut reg.ids)
+                    .with_vertex_scratch(verts_for(&mut reg.verts, &mesh));
                 // An occluder crossing the near plane is simply clipped.
-                render(&mesh_ref(&occ.mesh)?, &pose, &reg.k, &mut t, &cfg)?;
+                render(&mesh, &pose, &reg.k, &mut t, &cfg)?;
             }
         }
         let frame_box = Box2 {
@@ -601,20 +620,28 @@ impl SceneGenerator {
         let side_box = full.width().max(full.height()).max(4.0);
         let region_side =
             side_box * rule.margin * rule.scale_jitter.1 * (1.0 + 2.0 * rule.shift_fraction) + 4.0;
-        let q = (RENDER_OVERSAMPLE * rule.size_px as f64 * 1.5 / region_side).min(1.0);
+        // The window's scale jitter, drawn now so that the region is
+        // rendered at WINDOW_OVERSAMPLE times the window's resolution.
+        let s_jit = rule.draw_scale(rng);
+        let q =
+            (WINDOW_OVERSAMPLE * rule.size_px as f64 / (rule.margin * s_jit * side_box)).min(1.0);
         let n = ((region_side * q).ceil() as usize).max(8);
         let region = Window::centered(&full.center(), region_side, n)?;
         let mut reg = Region::new(n, n, region.intrinsics(&k)?);
-        self.background(rng, &mut reg);
+        // The photo crop is drawn now (the same draws as a frame's) but
+        // painted only under the window's footprint, once that is known.
+        let bg = self.backgrounds.draw(rng, n, n);
         let light = to_lighting(&self.cfg.light.sample(rng));
         let cfg = RenderConfig::default().lighting(light).object_id(1);
         {
+            let mesh = obj.mesh_ref()?;
             let mut t = RenderTarget::new(n, n)
                 .with_mask(&mut reg.mask)
                 .with_depth(&mut reg.depth)
                 .with_rgb(&mut reg.rgb)
-                .with_ids(&mut reg.ids);
-            render(&obj.mesh_ref()?, &pose, &reg.k, &mut t, &cfg)?;
+                .with_ids(&mut reg.ids)
+                .with_vertex_scratch(verts_for(&mut reg.verts, &mesh));
+            render(&mesh, &pose, &reg.k, &mut t, &cfg)?;
         }
         let px_all = reg.mask.iter().filter(|&&m| m > 0).count();
         if px_all == 0 {
@@ -639,11 +666,13 @@ impl SceneGenerator {
                     let (mut d2, mut rgb2, mut ids2) =
                         (reg.depth.clone(), reg.rgb.clone(), reg.ids.clone());
                     let oc = RenderConfig::default().lighting(light).object_id(NO_ID);
+                    let mesh = mesh_ref(&occ.mesh)?;
                     let mut t = RenderTarget::new(n, n)
                         .with_depth(&mut d2)
                         .with_rgb(&mut rgb2)
-                        .with_ids(&mut ids2);
-                    render(&mesh_ref(&occ.mesh)?, &occ_pose, &reg.k, &mut t, &oc)?;
+                        .with_ids(&mut ids2)
+                        .with_vertex_scratch(verts_for(&mut reg.verts, &mesh));
+                    render(&mesh, &occ_pose, &reg.k, &mut t, &oc)?;
                     let visible = ids2.iter().filter(|&&i| i == 1).count();
                     if visible as f64 >= (1.0 - self.cfg.max_occlusion) * px_all as f64 {
                         (reg.depth, reg.rgb, reg.ids) = (d2, rgb2, ids2);
@@ -663,7 +692,7 @@ impl SceneGenerator {
             u_max: region.to_image(&Point2::new(box_r.u_max, box_r.v_max)).x,
             v_max: region.to_image(&Point2::new(box_r.u_max, box_r.v_max)).y,
         };
-        let window = rule.jittered_at(&cen, &box_img, rng)?;
+        let window = rule.jittered_at_scale(&cen, &box_img, s_jit, rng)?;
         // Symmetry: the pose the net must predict (paper §3.3).
         let red = obj.symmetry.reduce(&pose)?;
         let mirrored = allow_mirror && red.mirrored;
@@ -692,7 +721,9 @@ impl SceneGenerator {
         // Camera noise on the region pixels the window reads (as a real camera
         // would add it), then the run-time resampler into the window.
         let crop = footprint(&origin, s as f64 / scale, n);
-        let mut crop_rgb = crop.copy_from(&reg.rgb, n);
+        let mut crop_rgb = copy_rect(&crop, &reg.rgb, n);
+        // The background only where the window reads it and nothing was drawn.
+        self.paint_background(bg.as_ref(), &crop, &reg.depth, n, &mut crop_rgb);
         let mut scratch = Vec::new();
         augment(
             &mut crop_rgb,
@@ -723,6 +754,33 @@ impl SceneGenerator {
             mirrored,
             visib_fract,
         })
+    }
+
+    /// Paints the background into `crop_rgb` (the pixels `crop` of an
+    /// `n`-wide region whose depth buffer is `depth_mm`) where nothing was
+    /// drawn (depth 0): the photo crop `bg`, or grey without photos, the
+    /// bytes a background painted first would have left there.
+    fn paint_background(
+        &self,
+        bg: Option<&BackgroundCrop>,
+        crop: &PixelRect,
+        depth_mm: &[f32],
+        n: usize,
+        crop_rgb: &mut [u8],
+    ) {
+        let empty = |i: usize| depth_mm.get(i).is_some_and(|&d| d == 0.0);
+        match bg {
+            Some(bg) => self.backgrounds.paint(bg, crop, crop_rgb, empty),
+            None => {
+                for (y, row) in (crop.y0..).zip(crop_rgb.chunks_exact_mut(crop.w * 3)) {
+                    for (x, px) in (crop.x0..).zip(row.chunks_exact_mut(3)) {
+                        if empty(y * n + x) {
+                            px.fill(128);
+                        }
+                    }
+                }
+            }
+        }
     }
 
     fn background(&self, rng: &mut Pcg32, reg: &mut Region) {
@@ -776,11 +834,13 @@ impl SceneGenerator {
                 z,
                 &self.cfg.k,
             );
+            let mesh = mesh_ref(&d.mesh)?;
             let mut t = RenderTarget::new(reg.w, reg.h)
                 .with_depth(&mut reg.depth)
                 .with_rgb(&mut reg.rgb)
-                .with_ids(&mut reg.ids);
-            render(&mesh_ref(&d.mesh)?, &pose, &reg.k, &mut t, &cfg)?;
+                .with_ids(&mut reg.ids)
+                .with_vertex_scratch(verts_for(&mut reg.verts, &mesh));
+            render(&mesh, &pose, &reg.k, &mut t, &cfg)?;
         }
         Ok(())
     }
@@ -814,37 +874,26 @@ impl SceneGenerator {
 /// so the augmented pixels under the window match those of the whole region.
 const FOOTPRINT_MARGIN_PX: usize = 6;
 
-/// A rectangle of a square `n × n` region \[region px\].
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct Rect {
-    x0: usize,
-    y0: usize,
-    w: usize,
-    h: usize,
-}
-
-impl Rect {
-    /// Its pixels out of an `n`-wide RGB8 image.
-    fn copy_from(&self, rgb: &[u8], n: usize) -> Vec<u8> {
-        let mut out = Vec::with_capacity(self.w * self.h * 3);
-        for y in self.y0..self.y0 + self.h {
-            let at = (y * n + self.x0) * 3;
-            out.extend_from_slice(&rgb[at..at + self.w * 3]);
-        }
-        out
+/// The pixels of `rect` out of an `n`-wide RGB8 image.
+fn copy_rect(rect: &PixelRect, rgb: &[u8], n: usize) -> Vec<u8> {
+    let mut out = Vec::with_capacity(rect.w * rect.h * 3);
+    for y in rect.y0..rect.y0 + rect.h {
+        let at = (y * n + rect.x0) * 3;
+        out.extend_from_slice(&rgb[at..at + rect.w * 3]);
     }
+    out
 }
 
 /// The part of an `n × n` region that a square window with top-left sample
 /// position `origin` and a side of `side` region pixels reads, with
 /// [`FOOTPRINT_MARGIN_PX`] around it, clamped to the region (never empty).
-fn footprint(origin: &Point2<f64>, side: f64, n: usize) -> Rect {
+fn footprint(origin: &Point2<f64>, side: f64, n: usize) -> PixelRect {
     let m = FOOTPRINT_MARGIN_PX as f64;
     let lo = |o: f64| ((o - m).floor().max(0.0) as usize).min(n - 1);
     let hi = |o: f64| ((o + side + m).ceil().max(0.0) as usize + 1).min(n);
     let (x0, y0) = (lo(origin.x), lo(origin.y));
     let (x1, y1) = (hi(origin.x).max(x0 + 1), hi(origin.y).max(y0 + 1));
-    Rect {
+    PixelRect {
         x0,
         y0,
         w: x1 - x0,
@@ -1085,7 +1134,7 @@ mod tests {
             let mut got = vec![0u8; s * s * 3];
             let o = Point2::new(ox - crop.x0 as f64, oy - crop.y0 as f64);
             resample_rgb8(
-                &crop.copy_from(&region, n),
+                &copy_rect(&crop, &region, n),
                 crop.w,
                 crop.h,
                 &spec(o),

@@ -54,6 +54,11 @@ impl WindowRule {
         window_for_box(bbox, self.margin, self.size_px)
     }
 
+    /// Draws the scale jitter s ∈ `scale_jitter`.
+    pub fn draw_scale(&self, rng: &mut Pcg32) -> f64 {
+        rng.uniform(self.scale_jitter.0, self.scale_jitter.1)
+    }
+
     /// A training window centred near `center_px` (the visible centroid, as
     /// the segmentation gives at run time) with the side of `bbox`: scale
     /// and shift jitter.
@@ -63,13 +68,26 @@ impl WindowRule {
         bbox: &Box2,
         rng: &mut Pcg32,
     ) -> Result<Window, GeomError> {
+        let s = self.draw_scale(rng);
+        self.jittered_at_scale(center_px, bbox, s, rng)
+    }
+
+    /// [`jittered_at`](Self::jittered_at) with the scale jitter `scale`
+    /// drawn beforehand (by [`draw_scale`](Self::draw_scale)): only the
+    /// shift is drawn here.
+    pub fn jittered_at_scale(
+        &self,
+        center_px: &Point2<f64>,
+        bbox: &Box2,
+        scale: f64,
+        rng: &mut Pcg32,
+    ) -> Result<Window, GeomError> {
         let side_box = bbox.width().max(bbox.height()).max(1.0);
-        let s = rng.uniform(self.scale_jitter.0, self.scale_jitter.1);
         let dx = rng.uniform(-self.shift_fraction, self.shift_fraction) * side_box;
         let dy = rng.uniform(-self.shift_fraction, self.shift_fraction) * side_box;
         Window::centered(
             &Point2::new(center_px.x + dx, center_px.y + dy),
-            self.margin * side_box * s,
+            self.margin * side_box * scale,
             self.size_px,
         )
     }
