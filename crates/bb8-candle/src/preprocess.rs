@@ -59,14 +59,12 @@ pub fn rgb8_to_planes(rgb: &[u8], w: usize, h: usize, spec: &InputSpec) -> Resul
             n * 3
         )));
     }
-    let mut out = vec![0.0f32; 3 * n];
+    // Appended plane by plane (no zeroed buffer first).
+    let mut out = Vec::with_capacity(3 * n);
     for c in 0..3 {
         let a = 1.0 / (255.0 * spec.std_rgb[c]);
         let b = -spec.mean_rgb[c] / spec.std_rgb[c];
-        let plane = &mut out[c * n..(c + 1) * n];
-        for (o, px) in plane.iter_mut().zip(rgb.chunks_exact(3)) {
-            *o = f32::from(px[c]) * a + b;
-        }
+        out.extend(rgb.chunks_exact(3).map(|px| f32::from(px[c]) * a + b));
     }
     Ok(out)
 }

@@ -198,27 +198,44 @@ pub(crate) fn forward<T: Scratch>(
         let mut outs = forward_chunk(g, &x, &ws, w_off, &chunks[0], ep)?;
         return Ok(T::to_cpu_storage_owned(outs.pop().unwrap_or_default()));
     }
-    let mut y = vec![T::from_f64(0.0); g.n * g.c_out * p];
-    let put = |y: &mut [T], c: &Chunk, outs: &[Vec<T>]| {
-        for (grp, yg) in outs.iter().enumerate() {
-            let at = (c.n0, grp * m, c.oh0 * g.w_out);
-            scatter_rows(yg, c.nb, m, c.pixels(g), y, g.c_out, p, at);
-        }
-    };
-    if parallel(chunks.len()) {
-        let outs: Vec<Vec<Vec<T>>> = chunks
+    let outs: Vec<Vec<Vec<T>>> = if parallel(chunks.len()) {
+        chunks
             .par_iter()
             .map(|c| forward_chunk(g, &x, &ws, w_off, c, ep))
-            .collect::<Result<_>>()?;
-        for (c, o) in chunks.iter().zip(&outs) {
-            put(&mut y, c, o);
-        }
+            .collect::<Result<_>>()?
     } else {
-        for c in &chunks {
-            put(&mut y, c, &forward_chunk(g, &x, &ws, w_off, c, ep)?);
+        chunks
+            .iter()
+            .map(|c| forward_chunk(g, &x, &ws, w_off, c, ep))
+            .collect::<Result<_>>()?
+    };
+    Ok(T::to_cpu_storage_owned(gather_chunks(g, &chunks, &outs)))
+}
+
+/// The `[n, c_out, h_out · w_out]` output assembled from each chunk's per-group
+/// `[nb, c_out_g, pixels]` results, appended in output order: one copy of each value and no
+/// zeroed buffer first (a 16-channel 256×192 map is 3 MB).
+fn gather_chunks<T: Copy>(g: &ConvGeom, chunks: &[Chunk], outs: &[Vec<Vec<T>>]) -> Vec<T> {
+    let m = g.c_out_g();
+    let mut y = Vec::with_capacity(g.n * g.c_out * g.p_out());
+    for n in 0..g.n {
+        // The chunks holding image n, in output-row order (as `ConvGeom::chunks` makes them).
+        let mine: Vec<(&Chunk, &Vec<Vec<T>>)> = chunks
+            .iter()
+            .zip(outs)
+            .filter(|(c, _)| (c.n0..c.n0 + c.nb).contains(&n))
+            .collect();
+        for grp in 0..g.groups {
+            for r in 0..m {
+                for (c, o) in &mine {
+                    let pt = c.pixels(g);
+                    let at = ((n - c.n0) * m + r) * pt;
+                    y.extend_from_slice(&o[grp][at..at + pt]);
+                }
+            }
         }
     }
-    Ok(T::to_cpu_storage_owned(y))
+    y
 }
 
 /// True when chunks should run on rayon's pool: more than one chunk and more than one thread
