@@ -243,6 +243,8 @@ pub struct RenderTarget<'a> {
     rgb: Option<&'a mut [u8]>,
     ids: Option<&'a mut [u16]>,
     vertex_scratch: Option<&'a mut [VertexScratch]>,
+    /// Pixels outside `x0..x1 × y0..y1` are left alone.
+    scissor: Option<[usize; 4]>,
 }
 
 impl<'a> RenderTarget<'a> {
@@ -256,6 +258,7 @@ impl<'a> RenderTarget<'a> {
             rgb: None,
             ids: None,
             vertex_scratch: None,
+            scissor: None,
         }
     }
 
@@ -295,6 +298,30 @@ impl<'a> RenderTarget<'a> {
     pub fn with_vertex_scratch(mut self, scratch: &'a mut [VertexScratch]) -> Self {
         self.vertex_scratch = Some(scratch);
         self
+    }
+
+    /// Renders only into the pixels of columns `x0..x0 + w` and rows
+    /// `y0..y0 + h` (clamped to the window); every other pixel is left as
+    /// it was. Those pixels get exactly the values a render without the
+    /// scissor gives them.
+    #[must_use]
+    pub fn with_scissor(mut self, x0: usize, y0: usize, w: usize, h: usize) -> Self {
+        self.scissor = Some([x0, y0, x0.saturating_add(w), y0.saturating_add(h)]);
+        self
+    }
+
+    /// The pixels this target lets a render write.
+    pub(crate) fn clip(&self) -> raster::Clip {
+        let (w, h) = (self.width as i64, self.height as i64);
+        let [x0, y0, x1, y1] = self
+            .scissor
+            .map_or([0, 0, w, h], |s| s.map(|v| v.min(i64::MAX as usize) as i64));
+        raster::Clip {
+            x0: x0.min(w),
+            x1: x1.min(w),
+            y0: y0.min(h),
+            y1: y1.min(h),
+        }
     }
 
     /// Window width \[px\].
@@ -557,7 +584,7 @@ impl Frame<'_, '_> {
         vert: impl Fn(usize) -> Option<VertexScratch>,
     ) -> RenderStats {
         let mut stats = RenderStats::default();
-        let (width, height) = (target.width, target.height);
+        let clip = target.clip();
         let positions = self.mesh.positions_mm;
         for tri in self.mesh.triangles {
             let (Some(a), Some(b), Some(c)) = (
@@ -593,7 +620,7 @@ impl Frame<'_, '_> {
                 if MASK_ONLY {
                     // Most triangles of a detailed mesh in a small window
                     // cover at most 2 × 2 pixel centres: tested in place.
-                    let Some(b) = PixelBox::new(&s, width, height) else {
+                    let Some(b) = PixelBox::new(&s, &clip) else {
                         continue;
                     };
                     stats.scanned += 1;
@@ -606,7 +633,7 @@ impl Frame<'_, '_> {
                     };
                     continue;
                 }
-                if let Some(setup) = raster::setup(s, area, width, height) {
+                if let Some(setup) = raster::setup(s, area, &clip) {
                     let rgb = if SHADE && self.mesh.normals.is_some() {
                         // Shaded in the vertex stage.
                         [a.rgb, b.rgb, c.rgb].map(|v| v.map(f64::from))
@@ -686,7 +713,7 @@ impl Frame<'_, '_> {
             if area == 0 {
                 continue;
             }
-            if let Some(setup) = raster::setup(screen, area, target.width, target.height) {
+            if let Some(setup) = raster::setup(screen, area, &target.clip()) {
                 let rgb = fan.map(|vi| vi.rgb);
                 stats.scanned += 1;
                 stats.pixels_covered += raster::fill(target, &setup, &rgb, self.writes);

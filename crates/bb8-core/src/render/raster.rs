@@ -114,32 +114,55 @@ struct PlaneEq {
     dy: f64,
 }
 
-/// The pixel centres a triangle's bounding box holds inside the window:
-/// columns `px0..=px1`, rows `py0..=py1` (non-empty).
+/// The pixels a render may write: the window, or the part of it inside a
+/// scissor rectangle. Columns `x0..x1`, rows `y0..y1` (may be empty).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Clip {
+    pub(crate) x0: i64,
+    pub(crate) x1: i64,
+    pub(crate) y0: i64,
+    pub(crate) y1: i64,
+}
+
+/// The pixel centres a triangle's bounding box holds inside the clip:
+/// columns `px0..=px1`, rows `py0..=py1` (non-empty). `rx0`, `ry0` are the
+/// first column and row of the box inside the whole window: the reference
+/// of the depth and colour planes, so that a pixel gets the same values
+/// whatever the scissor.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct PixelBox {
     px0: i64,
     px1: i64,
     py0: i64,
     py1: i64,
+    rx0: i64,
+    ry0: i64,
 }
 
 impl PixelBox {
-    /// The box of the snapped triangle `s` in a `width × height` window;
-    /// `None` when it holds no pixel centre (a triangle between pixel
-    /// centres, or outside the window).
+    /// The box of the snapped triangle `s` in `clip`; `None` when it holds
+    /// no pixel centre (a triangle between pixel centres, or outside).
     #[inline]
-    pub(crate) fn new(s: &[Screen; 3], width: usize, height: usize) -> Option<Self> {
+    pub(crate) fn new(s: &[Screen; 3], clip: &Clip) -> Option<Self> {
         let min_x = s[0].x.min(s[1].x).min(s[2].x) as i64;
         let max_x = s[0].x.max(s[1].x).max(s[2].x) as i64;
         let min_y = s[0].y.min(s[1].y).min(s[2].y) as i64;
         let max_y = s[0].y.max(s[1].y).max(s[2].y) as i64;
         // Pixel centres (integer coordinates) inside the bounding box and window.
-        let px0 = (-((-min_x) >> SUBPIXEL_BITS)).max(0);
-        let px1 = (max_x >> SUBPIXEL_BITS).min(width as i64 - 1);
-        let py0 = (-((-min_y) >> SUBPIXEL_BITS)).max(0);
-        let py1 = (max_y >> SUBPIXEL_BITS).min(height as i64 - 1);
-        (px0 <= px1 && py0 <= py1).then_some(Self { px0, px1, py0, py1 })
+        let rx0 = (-((-min_x) >> SUBPIXEL_BITS)).max(0);
+        let ry0 = (-((-min_y) >> SUBPIXEL_BITS)).max(0);
+        let px0 = rx0.max(clip.x0);
+        let px1 = (max_x >> SUBPIXEL_BITS).min(clip.x1 - 1);
+        let py0 = ry0.max(clip.y0);
+        let py1 = (max_y >> SUBPIXEL_BITS).min(clip.y1 - 1);
+        (px0 <= px1 && py0 <= py1).then_some(Self {
+            px0,
+            px1,
+            py0,
+            py1,
+            rx0,
+            ry0,
+        })
     }
 
     /// At most 2 × 2 pixel centres: the case of [`fill_mask_small`].
@@ -162,6 +185,9 @@ pub(crate) struct Setup {
     px1: i64,
     py0: i64,
     py1: i64,
+    /// Reference pixel of the depth and colour planes ([`PixelBox`]).
+    rx0: i64,
+    ry0: i64,
 }
 
 /// Orients the projected triangle (`area` from [`signed_area`], ≠ 0) and
@@ -169,11 +195,11 @@ pub(crate) struct Setup {
 /// holds no pixel centre (most triangles of a detailed mesh in a small
 /// window).
 #[inline]
-pub(crate) fn setup(mut s: [Screen; 3], area: i64, width: usize, height: usize) -> Option<Setup> {
+pub(crate) fn setup(mut s: [Screen; 3], area: i64, clip: &Clip) -> Option<Setup> {
     if area == 0 {
         return None;
     }
-    let b = PixelBox::new(&s, width, height)?;
+    let b = PixelBox::new(&s, clip)?;
     Some(setup_in(&mut s, area, &b))
 }
 
@@ -195,6 +221,8 @@ pub(crate) fn setup_in(s: &mut [Screen; 3], area: i64, b: &PixelBox) -> Setup {
         px1: b.px1,
         py0: b.py0,
         py1: b.py1,
+        rx0: b.rx0,
+        ry0: b.ry0,
     }
 }
 
@@ -352,7 +380,7 @@ fn fill_impl<const DEPTH: bool, const SHADE: bool>(
         let yf = |i: usize| s[i].y as f64 / SUB_F;
         let (e1x, e1y, e2x, e2y) = (xf(1) - xf(0), yf(1) - yf(0), xf(2) - xf(0), yf(2) - yf(0));
         let inv_d = SUB_F * SUB_F / t.area as f64;
-        let (rx, ry) = (px0 as f64 - xf(0), py0 as f64 - yf(0));
+        let (rx, ry) = (t.rx0 as f64 - xf(0), t.ry0 as f64 - yf(0));
         let plane = |a0: f64, a1: f64, a2: f64| {
             let (d1, d2) = (a1 - a0, a2 - a0);
             let dx = (d1 * e2y - d2 * e1y) * inv_d;
@@ -373,7 +401,7 @@ fn fill_impl<const DEPTH: bool, const SHADE: bool>(
     }
 
     let width = target.width;
-    let (x0, x1) = (px0 as usize, px1 as usize);
+    let (x0, x1, rx0) = (px0 as usize, px1 as usize, t.rx0 as usize);
     let mut covered = 0u32;
     for py in py0..=py1 {
         let row_base = py as usize * width;
@@ -413,7 +441,7 @@ fn fill_impl<const DEPTH: bool, const SHADE: bool>(
                 }
             }
         } else {
-            let dy = (py - py0) as f64;
+            let dy = (py - t.ry0) as f64;
             let iz_row = (iz_plane.at_ref + iz_plane.dy * dy) as f32;
             let iz_dx = iz_plane.dx as f32;
             for px in x0..=x1 {
@@ -423,9 +451,9 @@ fn fill_impl<const DEPTH: bool, const SHADE: bool>(
                     if let Some(m) = target.mask.as_deref_mut().and_then(|m| m.get_mut(idx)) {
                         *m = writes.mask_value;
                     }
-                    let fx = (px - x0) as f32;
-                    let iz = iz_row + iz_dx * fx;
-                    write_visible::<SHADE>(target, idx, iz, px - x0, dy, &rgb_planes, writes);
+                    let dx_px = px - rx0;
+                    let iz = iz_row + iz_dx * dx_px as f32;
+                    write_visible::<SHADE>(target, idx, iz, dx_px, dy, &rgb_planes, writes);
                 }
                 for i in 0..3 {
                     e[i] += step_x[i];

@@ -905,3 +905,71 @@ fn vertex_scratch_gives_the_same_output() {
     );
     assert_eq!(count(&mask), 0);
 }
+
+#[test]
+fn scissor_keeps_its_pixels_exact_and_leaves_the_rest() {
+    let (p, tris) = cube(120.0);
+    let colors: Vec<[u8; 3]> = (0..8)
+        .map(|i| [30 * i as u8, 255 - 20 * i as u8, 100])
+        .collect();
+    let mesh = MeshRef::new(&p, &tris)
+        .unwrap()
+        .with_colors(&colors)
+        .unwrap();
+    let k = Intrinsics::new(300.0, 300.0, 64.0, 48.0).unwrap();
+    let (w, h) = (128, 96);
+    let poses = [
+        pose(25.0, -35.0, 60.0, [10.0, 5.0, 400.0]),
+        pose(10.0, 20.0, 0.0, [0.0, 0.0, 50.0]),
+    ];
+    // Rectangles cutting the cube, holding all of it, past the window, empty.
+    let rects = [
+        (37, 20, 41, 33),
+        (0, 0, w, h),
+        (100, 80, 500, 500),
+        (50, 50, 0, 10),
+    ];
+    for pose in &poses {
+        let cfg = RenderConfig::default().object_id(3);
+        let plain = render_all(&mesh, pose, &k, (w, h), &cfg);
+        for &(x0, y0, rw, rh) in &rects {
+            // Buffers already holding something, which the scissor must keep outside it.
+            let (mut mask, mut depth) = (vec![7u8; w * h], vec![0.0f32; w * h]);
+            let (mut rgb, mut ids) = (vec![9u8; 3 * w * h], vec![5u16; w * h]);
+            let mut t = RenderTarget::new(w, h)
+                .with_mask(&mut mask)
+                .with_depth(&mut depth)
+                .with_rgb(&mut rgb)
+                .with_ids(&mut ids)
+                .with_scissor(x0, y0, rw, rh);
+            render(&mesh, pose, &k, &mut t, &cfg).unwrap();
+            for y in 0..h {
+                for x in 0..w {
+                    let i = y * w + x;
+                    let inside = (x0..x0 + rw).contains(&x) && (y0..y0 + rh).contains(&y);
+                    if inside && plain.depth[i] > 0.0 {
+                        assert_eq!(depth[i].to_bits(), plain.depth[i].to_bits(), "{x},{y}");
+                        assert_eq!(&rgb[3 * i..3 * i + 3], &plain.rgb[3 * i..3 * i + 3]);
+                        assert_eq!((mask[i], ids[i]), (plain.mask[i], plain.ids[i]));
+                    } else {
+                        assert_eq!((mask[i], depth[i], ids[i]), (7, 0.0, 5), "{x},{y}");
+                        assert_eq!(&rgb[3 * i..3 * i + 3], &[9, 9, 9]);
+                    }
+                }
+            }
+        }
+        // Mask only (its branch-free small-triangle path) under a scissor.
+        let mut mask = vec![0u8; w * h];
+        let mut t = RenderTarget::new(w, h)
+            .with_mask(&mut mask)
+            .with_scissor(37, 20, 41, 33);
+        render(&mesh, pose, &k, &mut t, &cfg).unwrap();
+        for y in 0..h {
+            for x in 0..w {
+                let inside = (37..78).contains(&x) && (20..53).contains(&y);
+                let want = if inside { plain.mask[y * w + x] } else { 0 };
+                assert_eq!(mask[y * w + x], want, "{x},{y}");
+            }
+        }
+    }
+}

@@ -40,7 +40,7 @@ impl Default for AugmentConfig {
         Self {
             brightness: 0.15,
             contrast: 0.3,
-            saturation: 0.45,
+            saturation: 0.3,
             hue_deg: 8.0,
             blur_prob: 0.3,
             blur_sigma_px: 1.2,

@@ -81,14 +81,13 @@ pub struct LightConfig {
 }
 
 impl Default for LightConfig {
-    /// Ambient 0.3–0.8 plus directional 0.3–1.0 at 3000–8000 K: about the
-    /// scanned vertex colours (intensity ≈ 1) give the middle of the range,
-    /// and the brightest draws saturate light surfaces, as a camera exposed
-    /// for a darker scene does.
+    /// Ambient 0.25–0.6 plus directional 0.3–0.9 at 3000–8000 K (the shipped
+    /// LM-O set's; a brighter range, 0.3–0.8 and 0.3–1.0, trained in
+    /// session 6, did no better on synthetic or real images).
     fn default() -> Self {
         Self {
-            ambient: (0.3, 0.8),
-            diffuse: (0.3, 1.0),
+            ambient: (0.25, 0.6),
+            diffuse: (0.3, 0.9),
             kelvin: (3000.0, 8000.0),
             max_angle_from_camera_deg: 75.0,
         }

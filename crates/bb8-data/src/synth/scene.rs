@@ -496,7 +496,8 @@ impl SceneGenerator {
             u_max: w as f64,
             v_max: h as f64,
         };
-        self.paste_distractors(&mut rng, &mut reg, light, &frame_box, None)?;
+        let clutter = self.draw_distractors(&mut rng, &frame_box, None);
+        self.render_distractors(&clutter, &mut reg, light, None)?;
         for (n, inst) in instances.iter_mut().enumerate() {
             let id = (n + 1) as u16;
             let all = &all_masks[n];
@@ -655,7 +656,10 @@ impl SceneGenerator {
             v_max: region.origin_px.y + region_side,
         };
         let behind_mm = pose.cam_t_obj.z + 0.5 * obj.diameter_mm;
-        self.paste_distractors(rng, &mut reg, light, &around, Some(behind_mm))?;
+        // Drawn now, rendered once the window is known, only under its
+        // footprint: behind the object, they change none of its pixels, so
+        // neither the occluders' coverage test nor the window.
+        let clutter = self.draw_distractors(rng, &around, Some(behind_mm));
         // Occluders: keep the object at least (1 − max_occlusion) visible.
         if !self.occluders.is_empty() && rng.chance(self.cfg.occluder_prob) {
             let n_occ = 1 + rng.below(self.cfg.max_occluders.max(1));
@@ -721,6 +725,7 @@ impl SceneGenerator {
         // Camera noise on the region pixels the window reads (as a real camera
         // would add it), then the run-time resampler into the window.
         let crop = footprint(&origin, s as f64 / scale, n);
+        self.render_distractors(&clutter, &mut reg, light, Some(&crop))?;
         let mut crop_rgb = copy_rect(&crop, &reg.rgb, n);
         // The background only where the window reads it and nothing was drawn.
         self.paint_background(bg.as_ref(), &crop, &reg.depth, n, &mut crop_rgb);
@@ -795,52 +800,72 @@ impl SceneGenerator {
         reg.mask.fill(0);
     }
 
-    /// Renders 1..=`max_distractors` distractors (with probability
+    /// Draws 1..=`max_distractors` distractors (with probability
     /// `distractor_prob`) centred at uniform image points of `area_px`, at a
-    /// depth from the pose prior or, with `behind_mm`, beyond that depth.
-    fn paste_distractors(
+    /// depth from the pose prior or, with `behind_mm`, beyond that depth:
+    /// each one's index in the distractors and its pose.
+    fn draw_distractors(
         &self,
         rng: &mut Pcg32,
-        reg: &mut Region,
-        light: Lighting,
         area_px: &Box2,
         behind_mm: Option<f64>,
-    ) -> Result<(), GeomError> {
+    ) -> Vec<(usize, ObjToCam)> {
         if self.distractors.is_empty()
             || self.cfg.max_distractors == 0
             || !rng.chance(self.cfg.distractor_prob)
         {
-            return Ok(());
+            return Vec::new();
         }
         let n = 1 + rng.below(self.cfg.max_distractors);
+        (0..n)
+            .map(|_| {
+                let i = rng.below(self.distractors.len());
+                let d = &self.distractors[i];
+                let uv = Point2::new(
+                    rng.uniform(area_px.u_min, area_px.u_max),
+                    rng.uniform(area_px.v_min, area_px.v_max),
+                );
+                let z = match behind_mm {
+                    Some(z0) => z0 + d.radius_mm + rng.uniform(0.0, CLUTTER_BEHIND_SPREAD_MM),
+                    None => self.sampler.distance_mm(rng),
+                }
+                .max(nearest_paste_depth_mm(d.radius_mm));
+                let pose = place_at(
+                    Rotation3::from_axis_angle(
+                        &rng.unit_vector(),
+                        rng.uniform(0.0, core::f64::consts::TAU),
+                    ),
+                    &uv,
+                    z,
+                    &self.cfg.k,
+                );
+                (i, pose)
+            })
+            .collect()
+    }
+
+    /// Renders the distractors of [`draw_distractors`](Self::draw_distractors)
+    /// into `reg` (no ids), only inside `scissor` when one is given.
+    fn render_distractors(
+        &self,
+        clutter: &[(usize, ObjToCam)],
+        reg: &mut Region,
+        light: Lighting,
+        scissor: Option<&PixelRect>,
+    ) -> Result<(), GeomError> {
         let cfg = RenderConfig::default().lighting(light).object_id(NO_ID);
-        for _ in 0..n {
-            let d = &self.distractors[rng.below(self.distractors.len())];
-            let uv = Point2::new(
-                rng.uniform(area_px.u_min, area_px.u_max),
-                rng.uniform(area_px.v_min, area_px.v_max),
-            );
-            let z = match behind_mm {
-                Some(z0) => z0 + d.radius_mm + rng.uniform(0.0, CLUTTER_BEHIND_SPREAD_MM),
-                None => self.sampler.distance_mm(rng),
-            }
-            .max(nearest_paste_depth_mm(d.radius_mm));
-            let pose = place_at(
-                Rotation3::from_axis_angle(
-                    &rng.unit_vector(),
-                    rng.uniform(0.0, core::f64::consts::TAU),
-                ),
-                &uv,
-                z,
-                &self.cfg.k,
-            );
+        for (i, pose) in clutter {
+            let d = self.distractors.get(*i).ok_or(GeomError::OutOfRange)?;
             let mesh = mesh_ref(&d.mesh)?;
             let mut t = RenderTarget::new(reg.w, reg.h)
                 .with_depth(&mut reg.depth)
                 .with_rgb(&mut reg.rgb)
                 .with_ids(&mut reg.ids)
                 .with_vertex_scratch(verts_for(&mut reg.verts, &mesh));
-            render(&mesh, &pose, &reg.k, &mut t, &cfg)?;
+            if let Some(r) = scissor {
+                t = t.with_scissor(r.x0, r.y0, r.w, r.h);
+            }
+            render(&mesh, pose, &reg.k, &mut t, &cfg)?;
         }
         Ok(())
     }
