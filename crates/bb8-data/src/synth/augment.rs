@@ -4,8 +4,8 @@
 //! All operations work in place on interleaved RGB8 buffers and draw their
 //! parameters from a [`Pcg32`], so an augmented set is reproducible.
 
-use image::codecs::jpeg::{JpegDecoder, JpegEncoder};
-use image::{ExtendedColorType, ImageDecoder};
+use image::codecs::jpeg::JpegDecoder;
+use image::ImageDecoder;
 
 use super::rng::{Pcg32, NORMAL_FAST_MAX_SUM};
 
@@ -110,11 +110,16 @@ pub fn color_jitter(rgb: &mut [u8], b: f64, c: f64, s: f64, hue_deg: f64) {
     if n == 0 {
         return;
     }
-    let mean_luma = (rgb
-        .chunks_exact(3)
-        .map(|p| luma(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])))
-        .sum::<f64>()
-        / n as f64) as f32;
+    // Mean luma = luma of the channel means (it is linear); the channel sums
+    // are exact in integers.
+    let mut sums = [0u64; 3];
+    for p in rgb.chunks_exact(3) {
+        for (s, &v) in sums.iter_mut().zip(p) {
+            *s += u64::from(v);
+        }
+    }
+    let mean = sums.map(|v| v as f64 / n as f64);
+    let mean_luma = luma(mean[0], mean[1], mean[2]) as f32;
     let (sin_h, cos_h) = hue_deg.to_radians().sin_cos();
     let (sin_h, cos_h, s, c, b) = (sin_h as f32, cos_h as f32, s as f32, c as f32, b as f32);
     // The whole YIQ round trip as one 3×3 matrix M = T⁻¹ · diag(c, s·R(h)) · T
@@ -258,14 +263,17 @@ pub fn jpeg_round_trip(
     quality: u8,
     scratch: &mut Vec<u8>,
 ) {
-    let (Ok(w), Ok(h)) = (u32::try_from(width), u32::try_from(height)) else {
+    // The jpeg-encoder crate (baseline JPEG, 4:2:0 below quality 90), scalar
+    // code on every CPU so that a seed gives the same bytes everywhere.
+    let (Ok(w), Ok(h)) = (u16::try_from(width), u16::try_from(height)) else {
         return;
     };
     scratch.clear();
-    let mut enc = JpegEncoder::new_with_quality(&mut *scratch, quality.clamp(1, 100));
-    if enc.encode(rgb, w, h, ExtendedColorType::Rgb8).is_err() {
+    let enc = jpeg_encoder::Encoder::new(&mut *scratch, quality.clamp(1, 100));
+    if enc.encode(rgb, w, h, jpeg_encoder::ColorType::Rgb).is_err() {
         return;
     }
+    let (w, h) = (u32::from(w), u32::from(h));
     let Ok(dec) = JpegDecoder::new(std::io::Cursor::new(&scratch[..])) else {
         return;
     };

@@ -637,14 +637,15 @@ impl SceneGenerator {
         {
             let mesh = obj.mesh_ref()?;
             let mut t = RenderTarget::new(n, n)
-                .with_mask(&mut reg.mask)
                 .with_depth(&mut reg.depth)
                 .with_rgb(&mut reg.rgb)
                 .with_ids(&mut reg.ids)
                 .with_vertex_scratch(verts_for(&mut reg.verts, &mesh));
             render(&mesh, &pose, &reg.k, &mut t, &cfg)?;
         }
-        let px_all = reg.mask.iter().filter(|&&m| m > 0).count();
+        // The object is the first thing drawn, so every pixel it covers has
+        // its id: these are the pixels of its full mask.
+        let px_all = reg.ids.iter().filter(|&&i| i == 1).count();
         if px_all == 0 {
             return Err(GeomError::Degenerate);
         }
@@ -663,25 +664,31 @@ impl SceneGenerator {
         // Occluders: keep the object at least (1 − max_occlusion) visible.
         if !self.occluders.is_empty() && rng.chance(self.cfg.occluder_prob) {
             let n_occ = 1 + rng.below(self.cfg.max_occluders.max(1));
+            let mut visible = px_all;
             for _ in 0..n_occ {
                 let occ = &self.occluders[rng.below(self.occluders.len())];
+                let mesh = mesh_ref(&occ.mesh)?;
                 for _ in 0..OCCLUDER_TRIES {
                     let occ_pose = self.occluder_pose(rng, &pose, obj.diameter_mm, occ);
-                    let (mut d2, mut rgb2, mut ids2) =
-                        (reg.depth.clone(), reg.rgb.clone(), reg.ids.clone());
                     let oc = RenderConfig::default().lighting(light).object_id(NO_ID);
-                    let mesh = mesh_ref(&occ.mesh)?;
+                    // A try writes only inside the box of its projection:
+                    // that part is kept, to be put back if the try hides
+                    // too much (the scissor makes sure nothing else moves).
+                    let rect = touched_rect(&occ.mesh, &occ_pose, &reg.k, n, oc.near_mm);
+                    let kept = RectCopy::of(&reg, &rect);
                     let mut t = RenderTarget::new(n, n)
-                        .with_depth(&mut d2)
-                        .with_rgb(&mut rgb2)
-                        .with_ids(&mut ids2)
-                        .with_vertex_scratch(verts_for(&mut reg.verts, &mesh));
+                        .with_depth(&mut reg.depth)
+                        .with_rgb(&mut reg.rgb)
+                        .with_ids(&mut reg.ids)
+                        .with_vertex_scratch(verts_for(&mut reg.verts, &mesh))
+                        .with_scissor(rect.x0, rect.y0, rect.w, rect.h);
                     render(&mesh, &occ_pose, &reg.k, &mut t, &oc)?;
-                    let visible = ids2.iter().filter(|&&i| i == 1).count();
-                    if visible as f64 >= (1.0 - self.cfg.max_occlusion) * px_all as f64 {
-                        (reg.depth, reg.rgb, reg.ids) = (d2, rgb2, ids2);
+                    let now = visible - kept.object_px + count_id(&reg.ids, n, &rect, 1);
+                    if now as f64 >= (1.0 - self.cfg.max_occlusion) * px_all as f64 {
+                        visible = now;
                         break;
                     }
+                    kept.restore(&mut reg);
                 }
             }
         }
@@ -899,6 +906,97 @@ impl SceneGenerator {
 /// so the augmented pixels under the window match those of the whole region.
 const FOOTPRINT_MARGIN_PX: usize = 6;
 
+/// The pixels of an `n × n` region that a mesh at `pose` can cover: the box
+/// of its projected vertices (pixel centres inside it, 1 px more on each
+/// side), clamped to the region; all of the region when a vertex is not in
+/// front of the near plane (`near_mm`), where a clipped triangle may reach
+/// anywhere.
+fn touched_rect(mesh: &Mesh, pose: &ObjToCam, k: &Intrinsics, n: usize, near_mm: f64) -> PixelRect {
+    let all = PixelRect {
+        x0: 0,
+        y0: 0,
+        w: n,
+        h: n,
+    };
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in &mesh.positions_mm {
+        let c = pose.cam_r_obj * p + pose.cam_t_obj;
+        if c.z.is_nan() || c.z <= near_mm {
+            return all;
+        }
+        let uv = k.project_unchecked(&c);
+        for a in 0..2 {
+            lo[a] = lo[a].min(uv[a]);
+            hi[a] = hi[a].max(uv[a]);
+        }
+    }
+    if !(lo.iter().chain(&hi).all(|v| v.is_finite())) {
+        return all;
+    }
+    let first = |v: f64| (v.floor() - 1.0).clamp(0.0, n as f64) as usize;
+    let end = |v: f64| (v.ceil() + 2.0).clamp(0.0, n as f64) as usize;
+    let (x0, y0) = (first(lo[0]), first(lo[1]));
+    let (x1, y1) = (end(hi[0]).max(x0), end(hi[1]).max(y0));
+    PixelRect {
+        x0,
+        y0,
+        w: x1 - x0,
+        h: y1 - y0,
+    }
+}
+
+/// Pixels of `rect` in an `n`-wide id buffer that hold `id`.
+fn count_id(ids: &[u16], n: usize, rect: &PixelRect, id: u16) -> usize {
+    (rect.y0..rect.y0 + rect.h)
+        .map(|y| {
+            let at = y * n + rect.x0;
+            ids[at..at + rect.w].iter().filter(|&&i| i == id).count()
+        })
+        .sum()
+}
+
+/// A copy of the depth, colour and ids of a rectangle of a region, to put
+/// back, and how many of its pixels held the object (id 1).
+struct RectCopy {
+    rect: PixelRect,
+    depth: Vec<f32>,
+    rgb: Vec<u8>,
+    ids: Vec<u16>,
+    object_px: usize,
+}
+
+impl RectCopy {
+    fn of(reg: &Region, rect: &PixelRect) -> Self {
+        let n = reg.w;
+        let rows = rect.y0..rect.y0 + rect.h;
+        let mut c = Self {
+            rect: *rect,
+            depth: Vec::with_capacity(rect.w * rect.h),
+            rgb: copy_rect(rect, &reg.rgb, n),
+            ids: Vec::with_capacity(rect.w * rect.h),
+            object_px: count_id(&reg.ids, n, rect, 1),
+        };
+        for y in rows {
+            let at = y * n + rect.x0;
+            c.depth.extend_from_slice(&reg.depth[at..at + rect.w]);
+            c.ids.extend_from_slice(&reg.ids[at..at + rect.w]);
+        }
+        c
+    }
+
+    fn restore(&self, reg: &mut Region) {
+        let (n, r) = (reg.w, &self.rect);
+        for (j, y) in (r.y0..r.y0 + r.h).enumerate() {
+            let at = y * n + r.x0;
+            let src = j * r.w..(j + 1) * r.w;
+            reg.depth[at..at + r.w].copy_from_slice(&self.depth[src.clone()]);
+            reg.ids[at..at + r.w].copy_from_slice(&self.ids[src]);
+            reg.rgb[3 * at..3 * (at + r.w)]
+                .copy_from_slice(&self.rgb[3 * j * r.w..3 * (j + 1) * r.w]);
+        }
+    }
+}
+
 /// The pixels of `rect` out of an `n`-wide RGB8 image.
 fn copy_rect(rect: &PixelRect, rgb: &[u8], n: usize) -> Vec<u8> {
     let mut out = Vec::with_capacity(rect.w * rect.h * 3);
@@ -964,16 +1062,17 @@ fn pixel_box(w: usize, h: usize, hit: impl Fn(usize) -> bool) -> [i32; 4] {
 fn visible_centroid_box(ids: &[u16], n: usize, id: u16) -> Option<(Point2<f64>, Box2)> {
     let (mut sx, mut sy, mut cnt) = (0.0, 0.0, 0usize);
     let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
-    for (i, &v) in ids.iter().enumerate() {
-        if v == id {
-            let (x, y) = (i % n, i / n);
-            sx += x as f64;
-            sy += y as f64;
-            cnt += 1;
-            x0 = x0.min(x);
-            y0 = y0.min(y);
-            x1 = x1.max(x);
-            y1 = y1.max(y);
+    for (y, row) in ids.chunks_exact(n.max(1)).enumerate() {
+        for (x, &v) in row.iter().enumerate() {
+            if v == id {
+                sx += x as f64;
+                sy += y as f64;
+                cnt += 1;
+                x0 = x0.min(x);
+                y0 = y0.min(y);
+                x1 = x1.max(x);
+                y1 = y1.max(y);
+            }
         }
     }
     (cnt > 0).then(|| {
@@ -1234,6 +1333,44 @@ mod tests {
         assert_eq!(cluttered(0).window(2, 0, 0).unwrap().rgb, {
             plain.window(2, 0, 0).unwrap().rgb
         });
+    }
+
+    #[test]
+    fn touched_rect_holds_every_pixel_a_render_writes() {
+        let cube = cube(Symmetry::None).mesh;
+        let n = 96;
+        let k = Intrinsics::new(150.0, 150.0, 40.0, 52.0).unwrap();
+        let mut rng = Pcg32::new(5, 5);
+        for _ in 0..50 {
+            let t = Vector3::new(
+                rng.uniform(-150.0, 150.0),
+                rng.uniform(-150.0, 150.0),
+                rng.uniform(120.0, 900.0),
+            );
+            let r = Rotation3::from_axis_angle(&rng.unit_vector(), rng.uniform(0.0, 6.3));
+            let pose = ObjToCam::new(r, t);
+            let rect = touched_rect(&cube, &pose, &k, n, 10.0);
+            let mut depth = vec![0f32; n * n];
+            let mut t = RenderTarget::new(n, n).with_depth(&mut depth);
+            render(
+                &mesh_ref(&cube).unwrap(),
+                &pose,
+                &k,
+                &mut t,
+                &RenderConfig::default(),
+            )
+            .unwrap();
+            for (i, &d) in depth.iter().enumerate() {
+                let (x, y) = (i % n, i / n);
+                let inside = (rect.x0..rect.x0 + rect.w).contains(&x)
+                    && (rect.y0..rect.y0 + rect.h).contains(&y);
+                assert!(d == 0.0 || inside, "{x},{y} outside {rect:?}");
+            }
+        }
+        // A vertex behind the near plane: the whole region.
+        let near = ObjToCam::new(Rotation3::identity(), Vector3::new(0.0, 0.0, 30.0));
+        let all = touched_rect(&cube, &near, &k, n, 10.0);
+        assert_eq!((all.x0, all.y0, all.w, all.h), (0, 0, n, n));
     }
 
     #[test]
