@@ -843,12 +843,31 @@ fn bad_input_is_an_error_and_writes_nothing() {
     );
 }
 
+/// A different colour for each of the 8 vertices of [`cube`].
+fn cube_colors() -> Vec<[u8; 3]> {
+    (0..8)
+        .map(|i| [30 * i as u8, 255 - 20 * i as u8, 100])
+        .collect()
+}
+
+/// Intrinsics, a 128 × 96 window and two poses of the 120 mm [`cube`]: one
+/// at 400 mm, and one with the camera inside the cube's near region
+/// (clipped triangles).
+fn far_and_near_views() -> (Intrinsics, (usize, usize), [ObjToCam; 2]) {
+    (
+        Intrinsics::new(300.0, 300.0, 64.0, 48.0).unwrap(),
+        (128, 96),
+        [
+            pose(25.0, -35.0, 60.0, [10.0, 5.0, 400.0]),
+            pose(10.0, 20.0, 0.0, [0.0, 0.0, 50.0]),
+        ],
+    )
+}
+
 #[test]
 fn vertex_scratch_gives_the_same_output() {
     let (p, tris) = cube(120.0);
-    let colors: Vec<[u8; 3]> = (0..8)
-        .map(|i| [30 * i as u8, 255 - 20 * i as u8, 100])
-        .collect();
+    let colors = cube_colors();
     let normals: Vec<Vector3<f64>> = p.iter().map(|q| q.coords).collect();
     let mesh = MeshRef::new(&p, &tris)
         .unwrap()
@@ -856,13 +875,7 @@ fn vertex_scratch_gives_the_same_output() {
         .unwrap()
         .with_normals(&normals)
         .unwrap();
-    let k = Intrinsics::new(300.0, 300.0, 64.0, 48.0).unwrap();
-    let (w, h) = (128, 96);
-    let poses = [
-        pose(25.0, -35.0, 60.0, [10.0, 5.0, 400.0]),
-        // The camera inside the cube's near region: clipped triangles.
-        pose(10.0, 20.0, 0.0, [0.0, 0.0, 50.0]),
-    ];
+    let (k, (w, h), poses) = far_and_near_views();
     for pose in &poses {
         for culling in [Culling::None, Culling::Back, Culling::Front] {
             let cfg = RenderConfig::default().culling(culling).object_id(3);
@@ -909,19 +922,12 @@ fn vertex_scratch_gives_the_same_output() {
 #[test]
 fn scissor_keeps_its_pixels_exact_and_leaves_the_rest() {
     let (p, tris) = cube(120.0);
-    let colors: Vec<[u8; 3]> = (0..8)
-        .map(|i| [30 * i as u8, 255 - 20 * i as u8, 100])
-        .collect();
+    let colors = cube_colors();
     let mesh = MeshRef::new(&p, &tris)
         .unwrap()
         .with_colors(&colors)
         .unwrap();
-    let k = Intrinsics::new(300.0, 300.0, 64.0, 48.0).unwrap();
-    let (w, h) = (128, 96);
-    let poses = [
-        pose(25.0, -35.0, 60.0, [10.0, 5.0, 400.0]),
-        pose(10.0, 20.0, 0.0, [0.0, 0.0, 50.0]),
-    ];
+    let (k, (w, h), poses) = far_and_near_views();
     // Rectangles cutting the cube, holding all of it, past the window, empty.
     let rects = [
         (37, 20, 41, 33),

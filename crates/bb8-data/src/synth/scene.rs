@@ -51,6 +51,9 @@ fn nearest_paste_depth_mm(radius_mm: f64) -> f64 {
 /// the regions have 2/3 as many pixels on average.
 const WINDOW_OVERSAMPLE: f64 = 5.0 / 3.0;
 
+/// Background of frames and windows when the generator has no photos.
+const NO_PHOTO_GREY: u8 = 128;
+
 /// A training object: its mesh, 3D box, diameter and symmetry.
 #[derive(Debug, Clone)]
 pub struct SynthObject {
@@ -733,7 +736,7 @@ impl SceneGenerator {
         // would add it), then the run-time resampler into the window.
         let crop = footprint(&origin, s as f64 / scale, n);
         self.render_distractors(&clutter, &mut reg, light, Some(&crop))?;
-        let mut crop_rgb = copy_rect(&crop, &reg.rgb, n);
+        let mut crop_rgb = copy_rect(&crop, &reg.rgb, n, 3);
         // The background only where the window reads it and nothing was drawn.
         self.paint_background(bg.as_ref(), &crop, &reg.depth, n, &mut crop_rgb);
         let mut scratch = Vec::new();
@@ -787,7 +790,7 @@ impl SceneGenerator {
                 for (y, row) in (crop.y0..).zip(crop_rgb.chunks_exact_mut(crop.w * 3)) {
                     for (x, px) in (crop.x0..).zip(row.chunks_exact_mut(3)) {
                         if empty(y * n + x) {
-                            px.fill(128);
+                            px.fill(NO_PHOTO_GREY);
                         }
                     }
                 }
@@ -797,7 +800,7 @@ impl SceneGenerator {
 
     fn background(&self, rng: &mut Pcg32, reg: &mut Region) {
         if self.backgrounds.is_empty() {
-            reg.rgb.fill(128);
+            reg.rgb.fill(NO_PHOTO_GREY);
         } else {
             self.backgrounds
                 .sample_into(rng, &mut reg.rgb, reg.w, reg.h);
@@ -968,43 +971,40 @@ struct RectCopy {
 impl RectCopy {
     fn of(reg: &Region, rect: &PixelRect) -> Self {
         let n = reg.w;
-        let rows = rect.y0..rect.y0 + rect.h;
-        let mut c = Self {
+        Self {
             rect: *rect,
-            depth: Vec::with_capacity(rect.w * rect.h),
-            rgb: copy_rect(rect, &reg.rgb, n),
-            ids: Vec::with_capacity(rect.w * rect.h),
+            depth: copy_rect(rect, &reg.depth, n, 1),
+            rgb: copy_rect(rect, &reg.rgb, n, 3),
+            ids: copy_rect(rect, &reg.ids, n, 1),
             object_px: count_id(&reg.ids, n, rect, 1),
-        };
-        for y in rows {
-            let at = y * n + rect.x0;
-            c.depth.extend_from_slice(&reg.depth[at..at + rect.w]);
-            c.ids.extend_from_slice(&reg.ids[at..at + rect.w]);
         }
-        c
     }
 
     fn restore(&self, reg: &mut Region) {
         let (n, r) = (reg.w, &self.rect);
-        for (j, y) in (r.y0..r.y0 + r.h).enumerate() {
-            let at = y * n + r.x0;
-            let src = j * r.w..(j + 1) * r.w;
-            reg.depth[at..at + r.w].copy_from_slice(&self.depth[src.clone()]);
-            reg.ids[at..at + r.w].copy_from_slice(&self.ids[src]);
-            reg.rgb[3 * at..3 * (at + r.w)]
-                .copy_from_slice(&self.rgb[3 * j * r.w..3 * (j + 1) * r.w]);
-        }
+        paste_rect(r, &self.depth, &mut reg.depth, n, 1);
+        paste_rect(r, &self.rgb, &mut reg.rgb, n, 3);
+        paste_rect(r, &self.ids, &mut reg.ids, n, 1);
     }
 }
 
-/// The pixels of `rect` out of an `n`-wide RGB8 image.
-fn copy_rect(rect: &PixelRect, rgb: &[u8], n: usize) -> Vec<u8> {
-    let mut out = Vec::with_capacity(rect.w * rect.h * 3);
+/// The pixels of `rect` out of an `n`-wide image of `ch` values per pixel.
+fn copy_rect<T: Copy>(rect: &PixelRect, img: &[T], n: usize, ch: usize) -> Vec<T> {
+    let mut out = Vec::with_capacity(rect.w * rect.h * ch);
     for y in rect.y0..rect.y0 + rect.h {
-        let at = (y * n + rect.x0) * 3;
-        out.extend_from_slice(&rgb[at..at + rect.w * 3]);
+        let at = (y * n + rect.x0) * ch;
+        out.extend_from_slice(&img[at..at + rect.w * ch]);
     }
     out
+}
+
+/// Writes `part` (from [`copy_rect`] with the same arguments) back.
+fn paste_rect<T: Copy>(rect: &PixelRect, part: &[T], img: &mut [T], n: usize, ch: usize) {
+    let row = rect.w * ch;
+    for (y, src) in (rect.y0..).zip(part.chunks_exact(row.max(1))) {
+        let at = (y * n + rect.x0) * ch;
+        img[at..at + row].copy_from_slice(src);
+    }
 }
 
 /// The part of an `n × n` region that a square window with top-left sample
@@ -1258,7 +1258,7 @@ mod tests {
             let mut got = vec![0u8; s * s * 3];
             let o = Point2::new(ox - crop.x0 as f64, oy - crop.y0 as f64);
             resample_rgb8(
-                &copy_rect(&crop, &region, n),
+                &copy_rect(&crop, &region, n, 3),
                 crop.w,
                 crop.h,
                 &spec(o),
