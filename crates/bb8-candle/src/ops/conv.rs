@@ -15,7 +15,7 @@
 use std::borrow::Cow;
 
 use candle_core::backend::BackendStorage;
-use candle_core::{bail, CpuStorage, CustomOp2, DType, Layout, Result, Shape, Tensor};
+use candle_core::{bail, CpuStorage, CustomOp2, DType, Layout, Result, Shape, Tensor, WithDType};
 use rayon::prelude::*;
 
 use super::epilogue::Epilogue;
@@ -198,24 +198,33 @@ pub(crate) fn forward<T: Scratch>(
         let mut outs = forward_chunk(g, &x, &ws, w_off, &chunks[0], ep)?;
         return Ok(T::to_cpu_storage_owned(outs.pop().unwrap_or_default()));
     }
+    // The epilogue runs in the pass that gathers the chunks' outputs.
+    let none = Epilogue::NONE;
     let outs: Vec<Vec<Vec<T>>> = if parallel(chunks.len()) {
         chunks
             .par_iter()
-            .map(|c| forward_chunk(g, &x, &ws, w_off, c, ep))
+            .map(|c| forward_chunk(g, &x, &ws, w_off, c, none))
             .collect::<Result<_>>()?
     } else {
         chunks
             .iter()
-            .map(|c| forward_chunk(g, &x, &ws, w_off, c, ep))
+            .map(|c| forward_chunk(g, &x, &ws, w_off, c, none))
             .collect::<Result<_>>()?
     };
-    Ok(T::to_cpu_storage_owned(gather_chunks(g, &chunks, &outs)))
+    Ok(T::to_cpu_storage_owned(gather_chunks(
+        g, &chunks, &outs, ep,
+    )))
 }
 
 /// The `[n, c_out, h_out · w_out]` output assembled from each chunk's per-group
-/// `[nb, c_out_g, pixels]` results, appended in output order: one copy of each value and no
-/// zeroed buffer first (a 16-channel 256×192 map is 3 MB).
-fn gather_chunks<T: Copy>(g: &ConvGeom, chunks: &[Chunk], outs: &[Vec<Vec<T>>]) -> Vec<T> {
+/// `[nb, c_out_g, pixels]` results, appended in output order with the epilogue `ep` applied:
+/// one pass over each value and no zeroed buffer first (a 16-channel 256×192 map is 3 MB).
+fn gather_chunks<T: WithDType>(
+    g: &ConvGeom,
+    chunks: &[Chunk],
+    outs: &[Vec<Vec<T>>],
+    ep: Epilogue<'_, T>,
+) -> Vec<T> {
     let m = g.c_out_g();
     let mut y = Vec::with_capacity(g.n * g.c_out * g.p_out());
     for n in 0..g.n {
@@ -230,7 +239,7 @@ fn gather_chunks<T: Copy>(g: &ConvGeom, chunks: &[Chunk], outs: &[Vec<Vec<T>>]) 
                 for (c, o) in &mine {
                     let pt = c.pixels(g);
                     let at = ((n - c.n0) * m + r) * pt;
-                    y.extend_from_slice(&o[grp][at..at + pt]);
+                    ep.extend_applied(&mut y, &o[grp][at..at + pt], grp * m + r);
                 }
             }
         }

@@ -31,25 +31,48 @@ impl<T: WithDType> Epilogue<'_, T> {
     /// Applies the epilogue to `out`, a `[nb, rows, pixels]` block whose row `r` belongs to
     /// output channel `ch0 + r`.
     pub fn apply(&self, out: &mut [T], rows: usize, pixels: usize, ch0: usize) {
-        if self.bias.is_none() && self.act == Activation::Identity {
+        if self.is_none() {
             return;
         }
-        let zero = T::from_f64(0.0);
         for img in out.chunks_exact_mut(rows * pixels) {
             for (r, row) in img.chunks_exact_mut(pixels).enumerate() {
-                let b = self.bias.and_then(|b| b.get(ch0 + r).copied());
-                match (b, self.act) {
-                    (Some(b), Activation::Identity) => row.iter_mut().for_each(|v| *v += b),
-                    // `v > 0 ? v : 0` is `max(v, 0)` with NaN giving 0, as `f32::max` does.
-                    (Some(b), Activation::Relu) => row.iter_mut().for_each(|v| {
-                        let s = *v + b;
-                        *v = if s > zero { s } else { zero };
-                    }),
-                    (None, Activation::Relu) => row.iter_mut().for_each(|v| {
-                        *v = if *v > zero { *v } else { zero };
-                    }),
-                    (None, Activation::Identity) => {}
-                }
+                let f = self.of_channel(ch0 + r);
+                row.iter_mut().for_each(|v| *v = f(*v));
+            }
+        }
+    }
+
+    /// Appends `src`, values of output channel `ch`, to `dst` with the epilogue applied: the
+    /// same values as [`apply`](Self::apply), in the pass that copies them.
+    pub fn extend_applied(&self, dst: &mut Vec<T>, src: &[T], ch: usize) {
+        if self.is_none() {
+            dst.extend_from_slice(src);
+        } else {
+            let f = self.of_channel(ch);
+            dst.extend(src.iter().map(|&v| f(v)));
+        }
+    }
+
+    fn is_none(&self) -> bool {
+        self.bias.is_none() && self.act == Activation::Identity
+    }
+
+    /// The function of one value of channel `ch`.
+    #[inline(always)]
+    fn of_channel(&self, ch: usize) -> impl Fn(T) -> T {
+        let zero = T::from_f64(0.0);
+        let b = self.bias.and_then(|b| b.get(ch).copied());
+        let relu = self.act == Activation::Relu;
+        move |v| {
+            let s = match b {
+                Some(b) => v + b,
+                None => v,
+            };
+            // `s > 0 ? s : 0` is `max(s, 0)` with NaN giving 0, as `f32::max` does.
+            if !relu || s > zero {
+                s
+            } else {
+                zero
             }
         }
     }

@@ -11,6 +11,13 @@ use super::params::ConvParams;
 /// GEMM outputs sit at glibc's 128 KiB mmap threshold) and 1 Mi was 0–25 % slower.
 pub(crate) const COL_CHUNK_ELEMS: usize = 64 * 1024;
 
+/// Fewest output pixels in a band of rows, whatever its im2col size: the GEMM of a band of
+/// a few pixels (a 1-row rest of an 8×8 map with 1152 column rows) runs far below the
+/// kernel's rate. With this floor and bands of equal height, the pose net's layers at 16×16
+/// and 8×8 ran 15 % faster (0.88 → 0.74 ms for its seven convs, one thread) and the coarse
+/// net's no slower.
+const MIN_CHUNK_PIXELS: usize = 256;
+
 /// Every size of one 2D convolution, checked once: input `[n, c_in, h_in, w_in]`,
 /// weight `[c_out, c_in / groups, kh, kw]`, output `[n, c_out, h_out, w_out]`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -117,11 +124,14 @@ impl ConvGeom {
     }
 
     /// Splits the batch into chunks whose im2col matrix (`rows` rows) holds about
-    /// [`COL_CHUNK_ELEMS`] elements: several whole images, or a band of output rows of one image.
+    /// [`COL_CHUNK_ELEMS`] elements: several whole images, or bands of output rows of one image,
+    /// all of one height (the last may be shorter) and of at least [`MIN_CHUNK_PIXELS`] pixels.
     pub fn chunks(&self, rows: usize) -> Vec<Chunk> {
         let budget = COL_CHUNK_ELEMS;
         let per_out_row = rows * self.w_out;
-        let rows_fit = (budget / per_out_row.max(1)).max(1);
+        let rows_fit = (budget / per_out_row.max(1))
+            .max(MIN_CHUNK_PIXELS.div_ceil(self.w_out.max(1)))
+            .max(1);
         let mut out = Vec::new();
         if rows_fit >= self.h_out {
             let images_fit = (budget / (per_out_row * self.h_out).max(1)).max(1);
@@ -137,10 +147,12 @@ impl ConvGeom {
                 n0 += nb;
             }
         } else {
+            let bands = self.h_out.div_ceil(rows_fit);
+            let band_rows = self.h_out.div_ceil(bands);
             for n0 in 0..self.n {
                 let mut oh0 = 0;
                 while oh0 < self.h_out {
-                    let oh1 = (oh0 + rows_fit).min(self.h_out);
+                    let oh1 = (oh0 + band_rows).min(self.h_out);
                     out.push(Chunk {
                         n0,
                         nb: 1,
