@@ -170,7 +170,7 @@ pub fn refiner(
 }
 
 /// How many objects a segmentation frame shows (at most).
-const SEG_MAX_OBJECTS_PER_FRAME: usize = 3;
+const SEG_MAX_OBJECTS_PER_FRAME: usize = 6;
 
 /// Segmentation batches (§3.1): frames resized to `seg_wh`, coverage
 /// targets at the coarse grid (`stride` 16) or, for the fine net (`crop` =

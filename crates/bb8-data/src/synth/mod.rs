@@ -7,6 +7,7 @@ pub mod background;
 pub mod lighting;
 pub mod objects;
 pub mod primitives;
+pub mod recolor;
 pub mod rng;
 pub mod sampler;
 pub mod scene;
@@ -17,8 +18,9 @@ pub use background::BackgroundBank;
 pub use lighting::{Light, LightConfig};
 pub use objects::{default_distractors, default_occluders, load_bop_objects, object_name};
 pub use primitives::primitive_distractors;
+pub use recolor::{RecolorConfig, TargetPalette};
 pub use rng::Pcg32;
-pub use sampler::{PoseSampler, PoseSamplerConfig, ViewSphere};
+pub use sampler::{DistanceLaw, PoseSampler, PoseSamplerConfig, ViewSphere};
 pub use scene::{
     FrameSample, Occluder, Perturbation, RefinerSample, SceneConfig, SceneGenerator, SynthObject,
     WindowSample,

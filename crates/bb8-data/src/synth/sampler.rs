@@ -31,15 +31,27 @@ pub enum ViewSphere {
     UpperHemisphere,
 }
 
+/// How distances are drawn from [`PoseSamplerConfig::distance_mm`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DistanceLaw {
+    /// Uniform in inverse distance: apparent sizes are uniform, so half of
+    /// the samples of 300–1500 mm are nearer than 500 mm.
+    UniformSize,
+    /// Uniform in distance: as many far views as near ones (a hand-held
+    /// camera around a table, mostly about a metre away).
+    UniformDepth,
+}
+
 /// How to draw poses.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[non_exhaustive]
 pub struct PoseSamplerConfig {
     /// Part of the sphere the viewpoints come from.
     pub sphere: ViewSphere,
-    /// Camera-to-object distance range \[mm\], sampled uniformly in inverse
-    /// distance so that apparent sizes are uniform.
+    /// Camera-to-object distance range \[mm\].
     pub distance_mm: (f64, f64),
+    /// How distances are spread over that range.
+    pub distance_law: DistanceLaw,
     /// Largest in-plane roll of the camera about its optical axis \[rad\];
     /// π gives any roll.
     pub max_inplane_rad: f64,
@@ -50,6 +62,7 @@ impl Default for PoseSamplerConfig {
         Self {
             sphere: ViewSphere::Full,
             distance_mm: LMO_DISTANCE_RANGE_MM,
+            distance_law: DistanceLaw::UniformSize,
             max_inplane_rad: core::f64::consts::PI,
         }
     }
@@ -58,12 +71,17 @@ impl Default for PoseSamplerConfig {
 impl PoseSamplerConfig {
     /// The LM-O prior: objects stand on a table (model `+z` up, as in the
     /// LINEMOD models), so the camera is on the upper hemisphere, rolled at
-    /// most [`LMO_MAX_ROLL_RAD`], at [`LMO_DISTANCE_RANGE_MM`]. A smaller
-    /// pose range than the full sphere is much easier to learn from scratch.
+    /// most [`LMO_MAX_ROLL_RAD`], at [`LMO_DISTANCE_RANGE_MM`] drawn uniformly
+    /// in depth (LINEMOD was filmed around a table from about a metre; the
+    /// uniform-size law put half the training objects nearer than 500 mm and
+    /// made the segmentation weakest on the small far objects of the test
+    /// frames). A smaller pose range than the full sphere is much easier to
+    /// learn from scratch.
     pub fn lmo() -> Self {
         Self {
             sphere: ViewSphere::UpperHemisphere,
             distance_mm: LMO_DISTANCE_RANGE_MM,
+            distance_law: DistanceLaw::UniformDepth,
             max_inplane_rad: LMO_MAX_ROLL_RAD,
         }
     }
@@ -79,6 +97,13 @@ impl PoseSamplerConfig {
     #[must_use]
     pub fn distance_mm(mut self, near_mm: f64, far_mm: f64) -> Self {
         self.distance_mm = (near_mm, far_mm);
+        self
+    }
+
+    /// Sets how distances are spread over the range.
+    #[must_use]
+    pub fn distance_law(mut self, law: DistanceLaw) -> Self {
+        self.distance_law = law;
         self
     }
 
@@ -169,7 +194,10 @@ impl PoseSampler {
     /// A random distance \[mm\], uniform in 1/d between the configured bounds.
     pub fn distance_mm(&self, rng: &mut Pcg32) -> f64 {
         let (near, far) = self.cfg.distance_mm;
-        1.0 / rng.uniform(1.0 / far, 1.0 / near)
+        match self.cfg.distance_law {
+            DistanceLaw::UniformSize => 1.0 / rng.uniform(1.0 / far, 1.0 / near),
+            DistanceLaw::UniformDepth => rng.uniform(near, far),
+        }
     }
 
     /// A random rotation: a viewpoint and an in-plane roll.
@@ -234,6 +262,21 @@ mod tests {
             let z = pose.cam_t_obj.z;
             assert!((300.0..=1500.0).contains(&z));
         }
+    }
+
+    #[test]
+    fn distance_laws_put_the_median_where_they_say() {
+        let median = |law| {
+            let s = PoseSampler::new(PoseSamplerConfig::default().distance_law(law)).unwrap();
+            let mut rng = Pcg32::new(5, 0);
+            let mut d: Vec<f64> = (0..2001).map(|_| s.distance_mm(&mut rng)).collect();
+            assert!(d.iter().all(|z| (300.0..=1500.0).contains(z)));
+            d.sort_by(f64::total_cmp);
+            d[1000]
+        };
+        // Uniform size: the median of 1/d is the mid-point of 1/1500..1/300.
+        assert!((median(DistanceLaw::UniformSize) - 500.0).abs() < 25.0);
+        assert!((median(DistanceLaw::UniformDepth) - 900.0).abs() < 40.0);
     }
 
     #[test]

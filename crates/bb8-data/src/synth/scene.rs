@@ -25,6 +25,7 @@ use bb8_core::{project_corners, Bbox3, Box2, Corners2, GeomError, Intrinsics, Ob
 use super::augment::{augment, AugmentConfig};
 use super::background::{BackgroundBank, BackgroundCrop, PixelRect};
 use super::lighting::LightConfig;
+use super::recolor::{recolour_into, RecolorConfig, TargetPalette};
 use super::rng::Pcg32;
 use super::sampler::{place_at, PoseSampler, PoseSamplerConfig};
 use super::window::WindowRule;
@@ -149,6 +150,8 @@ pub struct SceneConfig {
     pub max_distractors: usize,
     /// Probability that a sample has distractors at all.
     pub distractor_prob: f64,
+    /// New tones for distractors (see [`super::recolor`]).
+    pub recolor: RecolorConfig,
 }
 
 impl SceneConfig {
@@ -173,6 +176,7 @@ impl SceneConfig {
             max_occlusion: 0.6,
             max_distractors: 4,
             distractor_prob: 0.8,
+            recolor: RecolorConfig::default(),
         }
     }
 
@@ -336,9 +340,19 @@ pub struct SceneGenerator {
     objects: Vec<SynthObject>,
     occluders: Vec<Occluder>,
     distractors: Vec<Occluder>,
+    /// The targets' colours, for recoloured distractors.
+    palette: TargetPalette,
     backgrounds: BackgroundBank,
     cfg: SceneConfig,
     sampler: PoseSampler,
+}
+
+/// One pasted distractor: its index in the distractors, its pose and the
+/// new tone it is drawn in (`None`: its own colours).
+struct Clutter {
+    index: usize,
+    pose: ObjToCam,
+    tone: Option<[u8; 3]>,
 }
 
 /// Scratch render buffers for one region.
@@ -352,6 +366,8 @@ struct Region {
     mask: Vec<u8>,
     /// The renderer's vertex scratch, grown to the largest mesh drawn.
     verts: Vec<VertexScratch>,
+    /// Vertex colours of a recoloured distractor.
+    colours: Vec<[u8; 3]>,
 }
 
 /// `verts` grown to at least one entry per vertex of `mesh`.
@@ -373,6 +389,7 @@ impl Region {
             ids: vec![NO_ID; w * h],
             mask: vec![0; w * h],
             verts: Vec::new(),
+            colours: Vec::new(),
         }
     }
 }
@@ -398,10 +415,14 @@ impl SceneGenerator {
                 .map_err(|e| format!("object {}: {e}", o.obj_id))?;
         }
         let sampler = PoseSampler::new(cfg.poses)?;
+        let palette = TargetPalette::from_vertex_colours(
+            objects.iter().filter_map(|o| o.mesh.colors_rgb.as_deref()),
+        );
         Ok(Self {
             objects,
             occluders,
             distractors: Vec::new(),
+            palette,
             backgrounds,
             cfg,
             sampler,
@@ -813,13 +834,13 @@ impl SceneGenerator {
     /// Draws 1..=`max_distractors` distractors (with probability
     /// `distractor_prob`) centred at uniform image points of `area_px`, at a
     /// depth from the pose prior or, with `behind_mm`, beyond that depth:
-    /// each one's index in the distractors and its pose.
+    /// each one's index in the distractors, its pose and its tone.
     fn draw_distractors(
         &self,
         rng: &mut Pcg32,
         area_px: &Box2,
         behind_mm: Option<f64>,
-    ) -> Vec<(usize, ObjToCam)> {
+    ) -> Vec<Clutter> {
         if self.distractors.is_empty()
             || self.cfg.max_distractors == 0
             || !rng.chance(self.cfg.distractor_prob)
@@ -849,7 +870,12 @@ impl SceneGenerator {
                     z,
                     &self.cfg.k,
                 );
-                (i, pose)
+                let tone = self.palette.draw_tone(rng, &self.cfg.recolor);
+                Clutter {
+                    index: i,
+                    pose,
+                    tone,
+                }
             })
             .collect()
     }
@@ -858,15 +884,20 @@ impl SceneGenerator {
     /// into `reg` (no ids), only inside `scissor` when one is given.
     fn render_distractors(
         &self,
-        clutter: &[(usize, ObjToCam)],
+        clutter: &[Clutter],
         reg: &mut Region,
         light: Lighting,
         scissor: Option<&PixelRect>,
     ) -> Result<(), GeomError> {
         let cfg = RenderConfig::default().lighting(light).object_id(NO_ID);
-        for (i, pose) in clutter {
-            let d = self.distractors.get(*i).ok_or(GeomError::OutOfRange)?;
-            let mesh = mesh_ref(&d.mesh)?;
+        for c in clutter {
+            let d = self.distractors.get(c.index).ok_or(GeomError::OutOfRange)?;
+            let mut mesh = mesh_ref(&d.mesh)?;
+            if let Some(tone) = c.tone {
+                let n = d.mesh.positions_mm.len();
+                recolour_into(d.mesh.colors_rgb.as_deref(), n, tone, &mut reg.colours);
+                mesh = mesh.with_colors(&reg.colours)?;
+            }
             let mut t = RenderTarget::new(reg.w, reg.h)
                 .with_depth(&mut reg.depth)
                 .with_rgb(&mut reg.rgb)
@@ -875,7 +906,7 @@ impl SceneGenerator {
             if let Some(r) = scissor {
                 t = t.with_scissor(r.x0, r.y0, r.w, r.h);
             }
-            render(&mesh, pose, &reg.k, &mut t, &cfg)?;
+            render(&mesh, &c.pose, &reg.k, &mut t, &cfg)?;
         }
         Ok(())
     }
