@@ -42,6 +42,26 @@ use crate::{Error, Result};
 /// object's edge.
 pub const FINE_CONTEXT_PX: usize = COARSE_CELL_PX;
 
+/// Smallest extent of an estimate's predicted corners in the image, as a fraction of one
+/// fine segmentation cell there (8 px of the 512×384 input: 10 image px of a 640×480 frame).
+/// The segmentation finds nothing smaller than about half a cell (a cell is on when the
+/// object covers half of it), and an object's 3D box projects over at least its visible
+/// part; corners gathered into less are the corner net's unsure collapse toward a point,
+/// which EPnP turns into a pose tens of metres away (a glue estimate at 102 m on a real
+/// LM-O image, 3 px across, whose translation also differed by 0.3 mm between the x86-64
+/// and aarch64 builds). Such an estimate is dropped.
+pub const MIN_CORNER_EXTENT_CELLS: f64 = 0.5;
+
+/// True when the image corners `corners_px` span less than `min_extent_px` along both axes.
+pub fn corners_collapsed(corners_px: &Corners2, min_extent_px: f64) -> bool {
+    let (mut lo, mut hi) = (corners_px[0], corners_px[0]);
+    for c in corners_px {
+        lo = Point2::new(lo.x.min(c.x), lo.y.min(c.y));
+        hi = Point2::new(hi.x.max(c.x), hi.y.max(c.y));
+    }
+    hi.x - lo.x < min_extent_px && hi.y - lo.y < min_extent_px
+}
+
 /// One object the set knows, with what run time derives from its metadata.
 #[derive(Debug, Clone)]
 struct ObjectState {
@@ -526,6 +546,12 @@ impl Bb8 {
         {
             return Err(Error::input("the corner net produced non-finite corners"));
         }
+        let [sw, sh] = self.meta.input.seg_input_wh;
+        let cell_px = FINE_CELL_PX as f64
+            * (image.width as f64 / sw as f64).max(image.height as f64 / sh as f64);
+        if corners_collapsed(&corners_px, MIN_CORNER_EXTENT_CELLS * cell_px) {
+            return Ok(None);
+        }
         let sol = match epnp_corners(&obj.corners_obj, &corners_px, k, &self.epnp) {
             Ok(s) => s,
             // Corners that no pose in front of the camera explains: no estimate.
@@ -740,4 +766,31 @@ struct Located {
     box_px: Box2,
     score: f32,
     fine_s: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn corners_within_a_few_pixels_are_collapsed() {
+        let box_of = |side: f64| -> Corners2 {
+            core::array::from_fn(|c| {
+                Point2::new(
+                    300.0 + side * ((c >> 2) & 1) as f64,
+                    200.0 + side * ((c >> 1) & 1) as f64,
+                )
+            })
+        };
+        assert!(corners_collapsed(&box_of(0.0), 5.0));
+        assert!(corners_collapsed(&box_of(4.9), 5.0));
+        assert!(!corners_collapsed(&box_of(5.0), 5.0));
+        assert!(!corners_collapsed(&box_of(40.0), 5.0));
+        // Thin along one axis only is a box seen edge-on, not a collapse.
+        let mut flat = box_of(40.0);
+        for c in &mut flat {
+            c.y = 200.0;
+        }
+        assert!(!corners_collapsed(&flat, 5.0));
+    }
 }
