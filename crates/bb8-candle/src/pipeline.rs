@@ -52,14 +52,11 @@ pub const FINE_CONTEXT_PX: usize = COARSE_CELL_PX;
 /// and aarch64 builds). Such an estimate is dropped.
 pub const MIN_CORNER_EXTENT_CELLS: f64 = 0.5;
 
-/// True when the image corners `corners_px` span less than `min_extent_px` along both axes.
+/// True when the image corners `corners_px` span less than `min_extent_px` along both axes
+/// (false for non-finite corners, which the caller rejects as an error first).
 pub fn corners_collapsed(corners_px: &Corners2, min_extent_px: f64) -> bool {
-    let (mut lo, mut hi) = (corners_px[0], corners_px[0]);
-    for c in corners_px {
-        lo = Point2::new(lo.x.min(c.x), lo.y.min(c.y));
-        hi = Point2::new(hi.x.max(c.x), hi.y.max(c.y));
-    }
-    hi.x - lo.x < min_extent_px && hi.y - lo.y < min_extent_px
+    Box2::from_points(corners_px)
+        .is_ok_and(|b| b.width() < min_extent_px && b.height() < min_extent_px)
 }
 
 /// One object the set knows, with what run time derives from its metadata.

@@ -191,7 +191,8 @@ impl PoseSampler {
         }
     }
 
-    /// A random distance \[mm\], uniform in 1/d between the configured bounds.
+    /// A random distance \[mm\] between the configured bounds, spread as
+    /// [`PoseSamplerConfig::distance_law`] says.
     pub fn distance_mm(&self, rng: &mut Pcg32) -> f64 {
         let (near, far) = self.cfg.distance_mm;
         match self.cfg.distance_law {
