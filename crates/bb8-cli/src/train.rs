@@ -84,11 +84,13 @@ pub struct TrainArgs {
     /// writes the set from their finished checkpoints
     #[arg(long, value_delimiter = ',', value_name = "NETS")]
     only: Option<Vec<String>>,
-    /// Checkpoint folder of an earlier run: each net with a checkpoint there starts from
-    /// those weights (not from scratch) and trains this run's steps on a fresh learning-rate
-    /// schedule, to train a set longer than it was first planned. Use another --seed than
-    /// that run's, or the new steps see its images again
-    #[arg(long, value_name = "DIR")]
+    /// Checkpoint folder of an earlier run, or a weights file for the same objects (e.g. the
+    /// shipped set): each net found there starts from those weights (not from scratch) and
+    /// trains this run's steps on a fresh learning-rate schedule, to train a set longer than
+    /// it was first planned. Nets from a weights file train without batch norms (the file's
+    /// are folded), so a lower --lr suits them. Use another --seed than that run's, or the
+    /// new steps see its images again
+    #[arg(long, value_name = "DIR|FILE")]
     warm_start: Option<PathBuf>,
 }
 
@@ -185,10 +187,10 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
         only: args.only.clone(),
         warm_start: args.warm_start.clone(),
     };
-    if let Some(dir) = args.warm_start.as_deref().filter(|d| !d.is_dir()) {
+    if let Some(p) = args.warm_start.as_deref().filter(|p| !p.exists()) {
         return Err(CliError::input(format!(
-            "{}: --warm-start folder does not exist",
-            dir.display()
+            "{}: --warm-start checkpoint folder or weights file does not exist",
+            p.display()
         )));
     }
     let outcome = train_all(&gen, &mut meta, &plan, &args.out)

@@ -14,3 +14,4 @@ pub mod meshes;
 pub mod optim;
 pub mod recipe;
 pub mod trainer;
+pub mod warm;

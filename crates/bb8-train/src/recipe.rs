@@ -8,9 +8,8 @@ use bb8_candle::nets::{fold_batch_norms, SegNetConfig, WindowNet, WindowNetConfi
 use bb8_candle::pipeline::denormalise;
 use bb8_candle::preprocess::rgb8_to_planes;
 use bb8_candle::weights::{
-    build_net_for_training, write_weights, AnyNet, InputSpec, MirrorPlaneSpec, NetConfig,
-    ObjectInfo, StoreDtype, SymmetryHandling, Thresholds, WeightsMeta, WindowRuleSpec,
-    FORMAT_VERSION,
+    write_weights, AnyNet, InputSpec, MirrorPlaneSpec, NetConfig, ObjectInfo, StoreDtype,
+    SymmetryHandling, Thresholds, WeightsMeta, WindowRuleSpec, FORMAT_VERSION,
 };
 use bb8_core::mirror::MirrorPlane;
 use bb8_core::Symmetry;
@@ -21,10 +20,10 @@ use serde_json::json;
 
 use crate::batches;
 use crate::checkpoint::Checkpoint;
-use crate::init::kaiming_init;
 use crate::losses::{corner_loss, range_cross_entropy, seg_loss};
 use crate::optim::{AdamWParams, CosineSchedule};
 use crate::trainer::{train_loop, Batch, LoopConfig, LoopReport};
+use crate::warm::{StartedNet, WarmStart};
 
 /// Side of the fine net's training crops [px at 512×384].
 pub const FINE_CROP_PX: usize = 64;
@@ -55,12 +54,15 @@ pub struct TrainPlan {
     /// same checkpoint folder, and a last run without `only` writes the set
     /// from the finished checkpoints. `None`: every net, then the file.
     pub only: Option<Vec<String>>,
-    /// Checkpoint folder of an earlier run to warm-start from: each net
-    /// with a `{key}.ckpt` there starts from that run's variables (not its
-    /// optimiser state) and trains its steps of this plan on a fresh
-    /// schedule; the others start from the seeded initialisation. Give this
-    /// run another seed, or it replays the earlier run's batches. `None`:
-    /// every net starts from the seeded initialisation.
+    /// Where to warm-start from (see [`WarmStart::open`]): a checkpoint
+    /// folder of an earlier run, where each net with a `{key}.ckpt` starts
+    /// from that run's variables (not its optimiser state), or a weights
+    /// file for the same objects, where each net the file has starts from
+    /// its variables and trains without batch norms. Either way the nets
+    /// train this plan's steps on a fresh schedule, and the others start
+    /// from the seeded initialisation. Give this run another seed, or it
+    /// replays the earlier run's batches. `None`: every net starts from the
+    /// seeded initialisation.
     pub warm_start: Option<PathBuf>,
 }
 
@@ -204,6 +206,7 @@ pub fn train_all(
     let perturb = Perturbation::default();
     let meshes = crate::meshes::render_meshes(gen)?;
     let keys: Vec<String> = meta.nets.keys().cloned().collect();
+    let start = WarmStart::open(plan.warm_start.as_deref(), meta)?;
     if let Some(only) = &plan.only {
         if plan.checkpoint_dir.is_none() {
             candle_core::bail!("training only some nets needs a checkpoint folder to keep them");
@@ -220,21 +223,12 @@ pub fn train_all(
             continue;
         }
         let cfg = meta.nets[&key].clone();
-        let vm = VarMap::new();
-        let net = build_net_for_training(&vm, &cfg)
-            .map_err(|e| candle_core::Error::msg(e.to_string()))?;
-        kaiming_init(&vm, plan.seed ^ hash(&key))?;
-        let warm = match &plan.warm_start {
-            Some(dir) => {
-                let from = Checkpoint::new(dir.join(format!("{key}.ckpt")));
-                if from.exists() {
-                    Some(from.load_variables(&vm)?)
-                } else {
-                    None
-                }
-            }
-            None => None,
-        };
+        let StartedNet {
+            vars: vm,
+            net,
+            warm_step: warm,
+            with_norms,
+        } = start.build(&key, &cfg, plan.seed ^ hash(&key))?;
         let steps = match key.as_str() {
             "coarse" => plan.steps.coarse,
             "fine" => plan.steps.fine,
@@ -263,10 +257,14 @@ pub fn train_all(
             .as_ref()
             .map(|d| Checkpoint::new(d.join(format!("{key}.ckpt"))));
         // The warm start's step (not its folder's spelling) tells runs apart.
-        let run_id = json!({"key": key, "cfg": serde_json::to_value(&cfg).ok(), "steps": steps,
+        let mut run_id = json!({"key": key, "cfg": serde_json::to_value(&cfg).ok(), "steps": steps,
                             "batch": plan.batch, "lr": plan.lr, "seed": plan.seed,
-                            "warm_start_step": warm})
-        .to_string();
+                            "warm_start_step": warm});
+        if !with_norms {
+            // A net started from a weights set trains without norms.
+            run_id["norms"] = json!(false);
+        }
+        let run_id = run_id.to_string();
         if let Some(step) = warm {
             warm_started.insert(key.clone(), step);
         }

@@ -8,6 +8,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use bb8_candle::nets::{SegNetConfig, WindowNetConfig};
+use bb8_candle::weights::WeightsFile;
 use bb8_candle::{Bb8, EstimateOptions, ImageRgb8};
 use bb8_data::bop::read_models_info;
 use bb8_data::synth::{load_bop_objects, BackgroundBank, SceneConfig, SceneGenerator};
@@ -114,5 +115,76 @@ fn every_net_trains_and_the_file_loads() {
         [("corners".to_string(), 3)]
     );
     assert_eq!(longer.reports["corners"].steps_run, 3);
+    // Warm-started from the weights file itself (the nets' folded variables,
+    // trained without norms): with no steps, the set written is the file's.
+    let no_steps = NetSteps {
+        coarse: 0,
+        fine: 0,
+        corners: 0,
+        classifier: 0,
+        refiner: 0,
+        direct: 0,
+    };
+    let from_file = TrainPlan {
+        steps: no_steps,
+        checkpoint_dir: Some(dir.join("ckpt-file")),
+        warm_start: Some(out.clone()),
+        only: None,
+        ..warm.clone()
+    };
+    let again_out = dir.join("again.safetensors");
+    let copy = train_all(&gen, &mut meta, &from_file, &again_out).unwrap();
+    assert_eq!(copy.warm_started["corners"], 3);
+    assert_eq!(copy.warm_started.len(), 6);
+    let (a, b) = (
+        WeightsFile::read(&out).unwrap(),
+        WeightsFile::read(&again_out).unwrap(),
+    );
+    for (name, t) in a.tensors() {
+        let d = (t - &b.tensors()[name]).unwrap().abs().unwrap();
+        let d = d
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert_eq!(d, 0.0, "{name}");
+    }
+    // ... and trains from there, on its own schedule.
+    let steps = NetSteps {
+        corners: 2,
+        ..no_steps
+    };
+    let more = TrainPlan {
+        steps,
+        checkpoint_dir: Some(dir.join("ckpt-file-more")),
+        only: Some(vec!["corners".into()]),
+        ..from_file.clone()
+    };
+    let trained = train_all(&gen, &mut meta, &more, &again_out).unwrap();
+    assert_eq!(trained.reports["corners"].steps_run, 2);
+    assert!(trained.reports["corners"].final_loss.is_finite());
+    // A file for other objects, or a path that is neither, is refused.
+    let other = TrainPlan {
+        warm_start: Some(dir.join("nowhere.safetensors")),
+        ..from_file.clone()
+    };
+    let e = train_all(&gen, &mut meta, &other, &again_out)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("neither a checkpoint folder nor a weights file"),
+        "{e}"
+    );
+    let mut meta_other = meta.clone();
+    meta_other.objects[0].obj_id = 5;
+    let e = train_all(&gen, &mut meta_other, &from_file, &again_out)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("the weights set is for objects [11], this run trains [5]"),
+        "{e}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -1,0 +1,169 @@
+//! Where a training run's nets start: from the seeded initialisation, from an
+//! earlier run's checkpoints, or from a finished weights set (for example
+//! the shipped LM-O set, whose checkpoints a user does not have).
+//!
+//! A weights set holds the plain trunks, with the training-time batch norms
+//! folded into the convolutions (see [`bb8_candle::nets::fold_batch_norms`]),
+//! so a net warm-started from one trains as that plain trunk: its variables
+//! are exactly the file's and its first forward equals the shipped net's.
+//! Nets that start from scratch or from a checkpoint keep their norms.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use bb8_candle::weights::{
+    build_net, build_net_for_training, AnyNet, NetConfig, WeightsFile, WeightsMeta,
+};
+use candle_core::{Result, Tensor};
+use candle_nn::VarMap;
+
+use crate::checkpoint::Checkpoint;
+use crate::init::kaiming_init;
+
+/// Where the nets of a run start.
+#[derive(Debug)]
+pub enum WarmStart {
+    /// Every net from the seeded initialisation.
+    Scratch,
+    /// Each net with a `{key}.ckpt` in the folder from that checkpoint's
+    /// variables (with its batch norms); the others from scratch.
+    Checkpoints(PathBuf),
+    /// Each net the weights set has from its (folded) variables, trained
+    /// without batch norms; the others from scratch.
+    Weights {
+        /// The file, for messages.
+        path: PathBuf,
+        /// The checked set.
+        file: Box<WeightsFile>,
+    },
+}
+
+/// A built net, its variables, and where they came from.
+pub struct StartedNet {
+    /// The variables (what the optimiser trains and the writer stores).
+    pub vars: VarMap,
+    /// The net over `vars`.
+    pub net: AnyNet,
+    /// Steps the warm start's source had trained it; `None`: from scratch.
+    pub warm_step: Option<u64>,
+    /// Whether the net has training-time batch norms (false when it starts
+    /// from a weights set).
+    pub with_norms: bool,
+}
+
+impl WarmStart {
+    /// The start for `source`: `None` is [`WarmStart::Scratch`], a folder
+    /// [`WarmStart::Checkpoints`], a file a weights set, which is read and
+    /// checked here and must be for the objects of `meta`, in its order (the
+    /// nets' output heads follow that order).
+    pub fn open(source: Option<&Path>, meta: &WeightsMeta) -> Result<Self> {
+        let Some(path) = source else {
+            return Ok(Self::Scratch);
+        };
+        if path.is_dir() {
+            return Ok(Self::Checkpoints(path.to_path_buf()));
+        }
+        if !path.is_file() {
+            candle_core::bail!(
+                "{}: --warm-start is neither a checkpoint folder nor a weights file",
+                path.display()
+            );
+        }
+        let file = WeightsFile::read(path)
+            .map_err(|e| candle_core::Error::msg(format!("warm start: {e}")))?;
+        let ids = |m: &WeightsMeta| m.objects.iter().map(|o| o.obj_id).collect::<Vec<_>>();
+        if ids(&file.meta) != ids(meta) {
+            candle_core::bail!(
+                "{}: the weights set is for objects {:?}, this run trains {:?}",
+                path.display(),
+                ids(&file.meta),
+                ids(meta)
+            );
+        }
+        Ok(Self::Weights {
+            path: path.to_path_buf(),
+            file: Box::new(file),
+        })
+    }
+
+    /// Builds net `key` of architecture `cfg`, initialised with `seed`, then
+    /// overwritten from the warm start where it has the net. A weights set
+    /// whose net `key` has another architecture is an error.
+    pub fn build(&self, key: &str, cfg: &NetConfig, seed: u64) -> Result<StartedNet> {
+        let msg = |e: bb8_candle::Error| candle_core::Error::msg(e.to_string());
+        if let Self::Weights { path, file } = self {
+            if let Some(their) = file.meta.nets.get(key) {
+                if their != cfg {
+                    candle_core::bail!(
+                        "{}: its net `{key}` has another architecture than this run's",
+                        path.display()
+                    );
+                }
+                let vars = VarMap::new();
+                let net = build_net(&vars, cfg).map_err(msg)?;
+                set_net_variables(&vars, file.tensors(), key)
+                    .map_err(|e| candle_core::Error::msg(format!("{}: {e}", path.display())))?;
+                return Ok(StartedNet {
+                    vars,
+                    net,
+                    warm_step: Some(trained_steps(&file.meta, key)),
+                    with_norms: false,
+                });
+            }
+        }
+        let vars = VarMap::new();
+        let net = build_net_for_training(&vars, cfg).map_err(msg)?;
+        kaiming_init(&vars, seed)?;
+        let warm_step = match self {
+            Self::Checkpoints(dir) => {
+                let from = Checkpoint::new(dir.join(format!("{key}.ckpt")));
+                if from.exists() {
+                    Some(from.load_variables(&vars)?)
+                } else {
+                    None
+                }
+            }
+            _ => None,
+        };
+        Ok(StartedNet {
+            vars,
+            net,
+            warm_step,
+            with_norms: true,
+        })
+    }
+}
+
+/// Steps the provenance of a weights set says net `key` was trained (in the
+/// run that wrote it); 0 when it does not say.
+fn trained_steps(meta: &WeightsMeta, key: &str) -> u64 {
+    meta.provenance
+        .get("steps")
+        .and_then(|s| s.get(key))
+        .and_then(serde_json::Value::as_u64)
+        .unwrap_or(0)
+}
+
+/// Sets every variable of `vars` from the tensor `{key}.{name}` of `all`;
+/// each must be there with the variable's shape.
+fn set_net_variables(vars: &VarMap, all: &HashMap<String, Tensor>, key: &str) -> Result<()> {
+    let data = vars
+        .data()
+        .lock()
+        .map_err(|_| candle_core::Error::msg("var map lock poisoned"))?;
+    for (name, var) in data.iter() {
+        let full = format!("{key}.{name}");
+        let t = all
+            .get(&full)
+            .ok_or_else(|| candle_core::Error::msg(format!("no tensor `{full}`")))?;
+        if t.dims() != var.dims() {
+            candle_core::bail!(
+                "`{full}` has shape {:?}, the net has {:?}",
+                t.dims(),
+                var.dims()
+            );
+        }
+        var.set(&t.to_dtype(var.dtype())?)?;
+    }
+    Ok(())
+}
