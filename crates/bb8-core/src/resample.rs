@@ -9,16 +9,22 @@
 //! `n = ⌈1 / scale⌉` (at most [`MAX_SUPERSAMPLES`]), so downscaling does not
 //! alias. Positions outside the image read [`OUTSIDE_RGB`].
 //!
-//! Each sample is `top = p00 + (p10 − p00) · fu`, `bot = p01 + (p11 − p01) ·
-//! fu`, `s = top + (bot − top) · fv` in f32 (positions in f64, clamped to the
-//! edge pixels, `fu`, `fv` rounded to f32), the sums run over the grid rows
-//! and within a row over its columns, and the output byte is
+//! Each sample of grid row `j` and column `i` has the horizontal values
+//! `topᵢ = p00 + (p10 − p00) · fuᵢ` and `botᵢ = p01 + (p11 − p01) · fuᵢ` in
+//! the source rows above and below it; they are summed over the columns,
+//! `Top = ((top₀ + top₁) + …)`, `Bot` likewise, then `sⱼ = Top + (Bot − Top)
+//! · fvⱼ` and `sum = ((s₀ + s₁) + …)`, all in f32 (positions in f64, clamped
+//! to the edge pixels, `fu`, `fv` rounded to f32); the output byte is
 //! `sum / n² + 0.5` clamped to \[0, 255\] and truncated. These operations and
 //! their order are the definition: the bytes are the same on every target.
-//! They are evaluated by column tiles, without allocating: a tile's column
-//! positions are computed once, each source row's `top` values once per tile
-//! (one row serves as `bot` for one sample row and `top` for the next), and
-//! the vertical step and sums run over whole tile rows, several floats at a
+//! (Until session 8 each sample took its own vertical step before the sum,
+//! twice the vertical work. For the segmentation input of a 640×480 frame
+//! the bytes are the same in both orders, as every weight is a multiple of
+//! 1/16 and every operation exact; at other scales rounding can differ.) They are
+//! evaluated by column tiles, without allocating: a tile's column positions
+//! are computed once, each source row's `Top` values once per tile (one row
+//! serves as `Bot` for one sample row and `Top` for the next), and the
+//! vertical step and sums run over whole tile rows, several floats at a
 //! time. The tile buffers take about 20 KiB of stack.
 
 use nalgebra::Point2;
@@ -110,9 +116,17 @@ pub fn resample_rgb8(
     let mut spans = Spans::EMPTY;
     let mut rows = RowCache::EMPTY;
     let mut acc = [0.0f32; TILE_TAPS * 3];
+    // A sample row outside the image: each column's n_u grey samples, summed
+    // in the order of `sum_column_samples` (small integers: exact).
+    let mut grey_sum = [0.0f32; 3];
+    for _ in 0..n_u {
+        for (s, g) in grey_sum.iter_mut().zip(grey) {
+            *s += g;
+        }
+    }
     let mut grey_row = [0.0f32; ROW_FLOATS];
     for (k, g) in grey_row.iter_mut().enumerate() {
-        *g = grey[k % 3];
+        *g = grey_sum[k % 3];
     }
     let cols = tile_cols(spec.scale_u, n_u);
     for x0 in (0..spec.out_w).step_by(cols) {
@@ -121,7 +135,7 @@ pub fn resample_rgb8(
         rows.clear();
         spans.clear();
         let acc = &mut acc[..tile_w * 3];
-        let row_len = taps.len * 3;
+        let row_len = tile_w * 3;
         for y in 0..spec.out_h {
             let o = (y * spec.out_w + x0) * 3;
             let out_row = &mut out[o..o + tile_w * 3];
@@ -139,7 +153,8 @@ pub fn resample_rgb8(
                     let j1 = (j0 + 1).min(src_h - 1);
                     let fv = (vc - j0 as f64) as f32;
                     let (s0, s1) = rows.load(j0, j1, |r, h_row| {
-                        interpolate_row(src, (src_w, src_h), r, &taps, grey, &mut spans, h_row)
+                        interpolate_row(src, (src_w, src_h), r, &taps, grey, &mut spans, h_row);
+                        sum_column_samples(h_row, n_u, row_len);
                     });
                     (&rows.rows[s0][..row_len], &rows.rows[s1][..row_len], fv)
                 };
@@ -150,12 +165,7 @@ pub fn resample_rgb8(
                     first: j == 0,
                     last: j + 1 == n_v,
                 };
-                match n_u {
-                    1 => pass.accumulate::<1>(acc, out_row, inv),
-                    2 => pass.accumulate::<2>(acc, out_row, inv),
-                    3 => pass.accumulate::<3>(acc, out_row, inv),
-                    _ => pass.accumulate::<4>(acc, out_row, inv),
-                }
+                pass.accumulate(acc, out_row, inv);
             }
         }
     }
@@ -487,44 +497,46 @@ struct SampleRow<'a> {
 }
 
 impl SampleRow<'_> {
-    /// Vertical pass and sum: for each output value `k` and each of the `N`
-    /// column samples `i` in order, `sum += top + (bot − top) · fv`, reading
-    /// sample `i` at `i · acc.len() + k`; the sums carry over in `acc` to the
-    /// next sample row, or the last row writes `(sum · inv + 0.5)` clamped
-    /// and truncated to `out`.
+    /// Vertical pass and sum: for each output value `k`, `sum += top + (bot
+    /// − top) · fv` over the column-summed rows; the sums carry over in `acc`
+    /// to the next sample row, or the last row writes `(sum · inv + 0.5)`
+    /// clamped and truncated to `out`.
     #[inline]
-    fn accumulate<const N: usize>(&self, acc: &mut [f32], out: &mut [u8], inv: f32) {
+    fn accumulate(&self, acc: &mut [f32], out: &mut [u8], inv: f32) {
         match (self.first, self.last) {
-            (true, true) => self.pass::<N, true, true>(acc, out, inv),
-            (true, false) => self.pass::<N, true, false>(acc, out, inv),
-            (false, true) => self.pass::<N, false, true>(acc, out, inv),
-            (false, false) => self.pass::<N, false, false>(acc, out, inv),
+            (true, true) => self.pass::<true, true>(acc, out, inv),
+            (true, false) => self.pass::<true, false>(acc, out, inv),
+            (false, true) => self.pass::<false, true>(acc, out, inv),
+            (false, false) => self.pass::<false, false>(acc, out, inv),
         }
     }
 
     #[inline(always)]
-    fn pass<const N: usize, const FIRST: bool, const LAST: bool>(
-        &self,
-        acc: &mut [f32],
-        out: &mut [u8],
-        inv: f32,
-    ) {
+    fn pass<const FIRST: bool, const LAST: bool>(&self, acc: &mut [f32], out: &mut [u8], inv: f32) {
         let n = acc.len();
-        let out = &mut out[..n];
-        let top: [&[f32]; N] = core::array::from_fn(|i| &self.top[i * n..(i + 1) * n]);
-        let bot: [&[f32]; N] = core::array::from_fn(|i| &self.bot[i * n..(i + 1) * n]);
+        let (out, top, bot) = (&mut out[..n], &self.top[..n], &self.bot[..n]);
         let fv = self.fv;
-        for (k, (a, o)) in acc.iter_mut().zip(out.iter_mut()).enumerate() {
-            let mut sum = if FIRST { 0.0 } else { *a };
-            for i in 0..N {
-                let (t, b) = (top[i][k], bot[i][k]);
-                sum += t + (b - t) * fv;
-            }
+        for (((a, o), &t), &b) in acc.iter_mut().zip(out.iter_mut()).zip(top).zip(bot) {
+            let s = t + (b - t) * fv;
+            let sum = if FIRST { s } else { *a + s };
             if LAST {
                 *o = truncate_to_u8((sum * inv + 0.5).clamp(0.0, 255.0));
             } else {
                 *a = sum;
             }
+        }
+    }
+}
+
+/// Sums the `n_u` column samples of each output column of a horizontally
+/// interpolated row (sample `i` of all columns is the run `i · n .. (i + 1)
+/// · n`) into the first run: `((s₀ + s₁) + s₂) + s₃`.
+#[inline]
+fn sum_column_samples(row: &mut [f32; ROW_FLOATS], n_u: usize, n: usize) {
+    let (head, rest) = row.split_at_mut(n);
+    for i in 1..n_u {
+        for (h, &s) in head.iter_mut().zip(&rest[(i - 1) * n..i * n]) {
+            *h += s;
         }
     }
 }
@@ -537,8 +549,8 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    /// The per-sample implementation that the tiled one replaced, kept
-    /// verbatim as the reference the tiled one must match byte for byte.
+    /// A per-output-pixel implementation of the module docs' definition, the
+    /// reference the tiled one must match byte for byte.
     fn reference_resample_rgb8(
         src: &[u8],
         src_w: usize,
@@ -581,13 +593,21 @@ mod tests {
                 for j in 0..n_v {
                     let v = spec.origin_px.y
                         + (y as f64 + (j as f64 + 0.5) / n_v as f64) / spec.scale_v;
+                    // The row's column samples summed above and below, then
+                    // one vertical step.
+                    let (mut top, mut bot, mut fv) = ([0.0f32; 3], [0.0f32; 3], 0.0);
                     for i in 0..n_u {
                         let u = spec.origin_px.x
                             + (xs as f64 + (i as f64 + 0.5) / n_u as f64) / spec.scale_u;
-                        let s = reference_bilinear(src, src_w, src_h, u, v);
-                        acc[0] += s[0];
-                        acc[1] += s[1];
-                        acc[2] += s[2];
+                        let (t, b, f) = reference_bilinear(src, src_w, src_h, u, v);
+                        for c in 0..3 {
+                            top[c] += t[c];
+                            bot[c] += b[c];
+                        }
+                        fv = f;
+                    }
+                    for c in 0..3 {
+                        acc[c] += top[c] + (bot[c] - top[c]) * fv;
                     }
                 }
                 let o = (y * spec.out_w + x) * 3;
@@ -599,29 +619,40 @@ mod tests {
         Ok(())
     }
 
-    /// Bilinear sample at pixel-centre position (u, v); positions more than half
-    /// a pixel outside the image read [`OUTSIDE_RGB`], the half-pixel border is
+    /// The two horizontal samples of a bilinear sample at pixel-centre
+    /// position (u, v), in the rows above and below it, and its vertical
+    /// weight; positions more than half a pixel outside the image read
+    /// [`OUTSIDE_RGB`] (weight 0 when v is outside), the half-pixel border is
     /// clamped to the edge pixels.
-    fn reference_bilinear(src: &[u8], w: usize, h: usize, u: f64, v: f64) -> [f32; 3] {
-        if u < -0.5 || v < -0.5 || u > w as f64 - 0.5 || v > h as f64 - 0.5 {
-            return OUTSIDE_RGB.map(f32::from);
+    fn reference_bilinear(
+        src: &[u8],
+        w: usize,
+        h: usize,
+        u: f64,
+        v: f64,
+    ) -> ([f32; 3], [f32; 3], f32) {
+        let grey = OUTSIDE_RGB.map(f32::from);
+        if v < -0.5 || v > h as f64 - 0.5 {
+            return (grey, grey, 0.0);
+        }
+        let vc = v.clamp(0.0, (h - 1) as f64);
+        let j0 = math::floor(vc) as usize;
+        let j1 = (j0 + 1).min(h - 1);
+        let fv = (vc - j0 as f64) as f32;
+        if u < -0.5 || u > w as f64 - 0.5 {
+            return (grey, grey, fv);
         }
         let uc = u.clamp(0.0, (w - 1) as f64);
-        let vc = v.clamp(0.0, (h - 1) as f64);
         let i0 = math::floor(uc) as usize;
-        let j0 = math::floor(vc) as usize;
         let i1 = (i0 + 1).min(w - 1);
-        let j1 = (j0 + 1).min(h - 1);
         let fu = (uc - i0 as f64) as f32;
-        let fv = (vc - j0 as f64) as f32;
         let px = |i: usize, j: usize, c: usize| f32::from(src[(j * w + i) * 3 + c]);
-        let mut s = [0.0; 3];
-        for (c, sc) in s.iter_mut().enumerate() {
-            let top = px(i0, j0, c) + (px(i1, j0, c) - px(i0, j0, c)) * fu;
-            let bot = px(i0, j1, c) + (px(i1, j1, c) - px(i0, j1, c)) * fu;
-            *sc = top + (bot - top) * fv;
+        let (mut top, mut bot) = ([0.0; 3], [0.0; 3]);
+        for c in 0..3 {
+            top[c] = px(i0, j0, c) + (px(i1, j0, c) - px(i0, j0, c)) * fu;
+            bot[c] = px(i0, j1, c) + (px(i1, j1, c) - px(i0, j1, c)) * fu;
         }
-        s
+        (top, bot, fv)
     }
 
     fn ramp(w: usize, h: usize) -> [u8; 48] {

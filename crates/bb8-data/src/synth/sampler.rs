@@ -140,8 +140,11 @@ pub fn look_at_rotation(dir_obj: &Unit<Vector3<f64>>, inplane_rad: f64) -> Rotat
     } else {
         Vector3::x()
     };
-    // Image v grows downwards, so y_c points along −up projected.
-    let x_c = up.cross(&z_c).normalize();
+    // Image v grows downwards, so y_c points along −up projected: with
+    // x_c = z_c × up, y_c = z_c × x_c = −up + (up · z_c) z_c. (Until session
+    // 8 this was up × z_c, which put the object's up axis pointing down the
+    // image: every LM-O training view was upside down next to the real ones.)
+    let x_c = z_c.cross(&up).normalize();
     let y_c = z_c.cross(&x_c);
     // Rows of cam_R_obj are the camera axes in object coordinates.
     let r = Matrix3::from_rows(&[x_c.transpose(), y_c.transpose(), z_c.transpose()]);
@@ -236,6 +239,37 @@ mod tests {
             assert!(o.x.abs() < 1e-9 && o.y.abs() < 1e-9 && (o.z - 800.0).abs() < 1e-9);
             assert!((r.matrix().determinant() - 1.0).abs() < 1e-12);
         }
+    }
+
+    #[test]
+    fn unrolled_cameras_see_the_up_axis_pointing_up_the_image() {
+        // A camera beside or above the object, not rolled: the object's +z
+        // (up when it stands on a table) goes up the image (−v), as in LM-O.
+        let mut rng = Pcg32::new(8, 0);
+        for _ in 0..200 {
+            let d = rng.unit_vector().into_inner();
+            let dir = Unit::new_normalize(Vector3::new(d.x, d.y, 0.8 * d.z.abs()));
+            if dir.z >= 0.9 {
+                continue; // Nearly overhead: the reference "up" is the x axis.
+            }
+            let r = look_at_rotation(&dir, 0.0);
+            let up_cam = r * Vector3::z();
+            assert!(
+                up_cam.y < 0.0,
+                "{dir:?}: up axis {up_cam:?} in the camera frame"
+            );
+            // No sideways lean: the up axis stays in the camera's y-z plane.
+            assert!(up_cam.x.abs() < 1e-12, "{up_cam:?}");
+        }
+        // Rolled by +30° about the optical axis (x towards y), a level view's
+        // up axis (0, −1, 0) turns to (sin 30°, −cos 30°, 0).
+        let dir = Unit::new_normalize(Vector3::new(1.0, 0.0, 0.0));
+        let roll = 30f64.to_radians();
+        let up_cam = look_at_rotation(&dir, roll) * Vector3::z();
+        assert!(
+            (up_cam - Vector3::new(roll.sin(), -roll.cos(), 0.0)).norm() < 1e-12,
+            "{up_cam:?}"
+        );
     }
 
     #[test]
