@@ -20,6 +20,8 @@ outside the shifted window); 1 px of the 16 stays off. The output layer is negat
 (window coordinates are normalised to [-1, 1] about the centre). Approximate, then:
 a start that training finishes.
 
+needs: pip install numpy safetensors
+
 usage: scripts/roll_weights.py IN.safetensors OUT.safetensors
 """
 
@@ -33,7 +35,7 @@ from safetensors import safe_open
 
 def main():
     if len(sys.argv) != 3:
-        sys.exit(__doc__.strip().splitlines()[-1])
+        sys.exit(__doc__.strip().splitlines()[-1])  # the usage line
     src, dst = sys.argv[1], sys.argv[2]
     with safe_open(src, "np") as f:
         meta = f.metadata()
