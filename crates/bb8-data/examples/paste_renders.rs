@@ -12,7 +12,7 @@
 //! (README "Accuracy"). Validation only: nothing trains on these images.
 //!
 //! ```bash
-//! cargo run --release -p bb8-data --example paste_renders -- ../shared/data/lmo assets/lmo/models /tmp/lmo-pasted \
+//! cargo run --release -p bb8-data --example paste_renders -- <LM-O BOP folder> assets/lmo/models /tmp/lmo-pasted \
 //!     --side-by-side /tmp/pasted-sheets 3 438 909
 //! bb8 eval --dataset /tmp/lmo-pasted --weights assets/weights/bb8-lmo.safetensors --out /tmp/pasted.csv --known-boxes
 //! ```

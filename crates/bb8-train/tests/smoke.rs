@@ -170,21 +170,23 @@ fn every_net_trains_and_the_file_loads() {
         warm_start: Some(dir.join("nowhere.safetensors")),
         ..from_file.clone()
     };
-    let e = train_all(&gen, &mut meta, &other, &again_out)
-        .unwrap_err()
-        .to_string();
-    assert!(
-        e.contains("neither a checkpoint folder nor a weights file"),
-        "{e}"
+    let refused = |meta: &mut _, plan: &TrainPlan, why: &str| {
+        let e = train_all(&gen, meta, plan, &again_out)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(why), "{e}");
+    };
+    refused(
+        &mut meta,
+        &other,
+        "neither a checkpoint folder nor a weights file",
     );
     let mut meta_other = meta.clone();
     meta_other.objects[0].obj_id = 5;
-    let e = train_all(&gen, &mut meta_other, &from_file, &again_out)
-        .unwrap_err()
-        .to_string();
-    assert!(
-        e.contains("the weights set is for objects [11], this run trains [5]"),
-        "{e}"
+    refused(
+        &mut meta_other,
+        &from_file,
+        "the weights set is for objects [11], this run trains [5]",
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
