@@ -15,10 +15,29 @@ use bb8_data::synth::{
     SceneGenerator, WindowRule,
 };
 use bb8_train::recipe::{meta_for, train_all, NetSteps, TrainPlan};
-use clap::Args;
+use clap::{Args, ValueEnum};
 
 use crate::assets::{assets_dir, models_dir};
 use crate::error::CliError;
+
+/// Architecture preset of the coarse segmentation net.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CoarseNet {
+    /// [`SegNetConfig::coarse_tiny`].
+    Tiny,
+    /// [`SegNetConfig::coarse_wide`].
+    Wide,
+}
+
+impl CoarseNet {
+    /// The preset's configuration for `n_objects` output channels.
+    fn config(self, n_objects: usize) -> SegNetConfig {
+        match self {
+            Self::Tiny => SegNetConfig::coarse_tiny(n_objects),
+            Self::Wide => SegNetConfig::coarse_wide(n_objects),
+        }
+    }
+}
 
 /// Options of `bb8 train`.
 #[derive(Debug, Args)]
@@ -69,6 +88,10 @@ pub struct TrainArgs {
     /// Held-out synthetic windows for validation
     #[arg(long, default_value_t = 200)]
     val_samples: usize,
+    /// Coarse segmentation net: `tiny` (8–48 channels, the single-object preset) or `wide`
+    /// (16–64 channels, about 2x the FLOPs, for sets of several objects)
+    #[arg(long, value_enum, default_value_t = CoarseNet::Tiny)]
+    coarse_net: CoarseNet,
     /// Side of the pose-net window, in pixels
     #[arg(long, default_value_t = 64)]
     window_px: usize,
@@ -154,7 +177,7 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
     let mut meta = meta_for(
         &gen,
         &discrete,
-        (SegNetConfig::coarse_tiny(n), SegNetConfig::fine_tiny(n)),
+        (args.coarse_net.config(n), SegNetConfig::fine_tiny(n)),
         corners,
         args.refiner_steps > 0,
     );

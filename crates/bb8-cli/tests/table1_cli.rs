@@ -10,6 +10,9 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use bb8_candle::nets::SegNetConfig;
+use bb8_candle::weights::{NetConfig, WeightsFile};
+
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
@@ -116,11 +119,21 @@ fn table1_writes_direct_bb_and_the_symmetry_ablation() {
         "--objects",
         "10",
         "--no-symmetry-handling",
+        "--coarse-net",
+        "wide",
         "--out",
         s(&b),
     ];
     args.extend(common);
     ok(&args);
+    // `--coarse-net` picks the coarse net's preset; the file records it and loads with it.
+    for (w, want) in [
+        (&a, SegNetConfig::coarse_tiny(2)),
+        (&b, SegNetConfig::coarse_wide(1)),
+    ] {
+        let file = WeightsFile::read(w).unwrap();
+        assert_eq!(file.meta.nets.get("coarse"), Some(&NetConfig::Seg(want)));
+    }
 
     let md_path = dir.join("table1.md");
     let o = ok(&[

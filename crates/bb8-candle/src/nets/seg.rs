@@ -56,6 +56,27 @@ impl SegNetConfig {
         }
     }
 
+    /// A wider coarse net for sets of several objects, which share one trunk:
+    /// the same layers as [`Self::coarse_tiny`] with 16–64 channels instead of
+    /// 8–48, about 2× its FLOPs. Each of its layers is at least as wide as the
+    /// tiny net's, so a tiny net can be grown into it with the same function
+    /// (`scripts/widen_coarse.py`).
+    #[rustfmt::skip]
+    pub fn coarse_wide(n_objects: usize) -> Self {
+        Self {
+            n_objects,
+            layers: vec![
+                ConvSpec::c3(16, 2),
+                ConvSpec::c3(24, 2),
+                ConvSpec::c3(40, 2),
+                ConvSpec::c3(64, 2),
+                ConvSpec::c3_dilated(64, 2),
+                ConvSpec::c3_dilated(64, 4),
+            ],
+            stride_px: COARSE_STRIDE_PX,
+        }
+    }
+
     /// The fine net f²: 2 conv + 2 pool layers and a stride-2 head (output stride 8).
     #[rustfmt::skip]
     pub fn fine_tiny(n_objects: usize) -> Self {
