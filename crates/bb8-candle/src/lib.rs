@@ -37,6 +37,7 @@ pub mod ops;
 pub mod pipeline;
 pub mod preprocess;
 pub mod refine;
+mod simd;
 pub mod weights;
 
 pub use error::{Error, Result};

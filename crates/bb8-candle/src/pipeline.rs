@@ -20,7 +20,7 @@ use bb8_core::components::{
     label_components, threshold, Component, Connectivity, GridSize, COARSE_CELL_PX, FINE_CELL_PX,
 };
 use bb8_core::nalgebra::Point2;
-use bb8_core::resample::{resample_rgb8, ResampleSpec};
+use bb8_core::resample::resample_rgb8;
 use bb8_core::symmetry::PoseRange;
 use bb8_core::window::Window;
 use bb8_core::{
@@ -30,7 +30,7 @@ use candle_core::{Device, Module, Tensor, D};
 
 use crate::mesh::ObjectMesh;
 use crate::nets::{SegNet, WindowNet};
-use crate::preprocess::{rgb8_to_planes, rgb8_to_tensor, ImageRgb8};
+use crate::preprocess::{resize_to_tensor, rgb8_to_planes, rgb8_to_tensor, ImageRgb8};
 use crate::refine::{
     RefineCtx, RefineKind, RefineTiming, Refined, RenderScratch, MAX_REFINE_ITERATIONS,
 };
@@ -318,10 +318,7 @@ impl Bb8 {
     ) -> Result<Vec<(usize, Option<Located>)>> {
         let [sw, sh] = self.meta.input.seg_input_wh;
         let t0 = Instant::now();
-        let mut seg_rgb = vec![0u8; sw * sh * 3];
-        let spec = ResampleSpec::whole_image(image.width, image.height, sw, sh);
-        resample_rgb8(image.data, image.width, image.height, &spec, &mut seg_rgb)?;
-        let x = rgb8_to_tensor(&seg_rgb, sw, sh, &self.meta.input)?;
+        let x = resize_to_tensor(image, sw, sh, &self.meta.input)?;
         t.resize_s = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let coarse = candle_nn::ops::sigmoid(&self.coarse.forward(&x)?)?;

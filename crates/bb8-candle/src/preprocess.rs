@@ -1,9 +1,10 @@
 //! RGB8 images in, normalised NCHW f32 tensors out.
 
+use bb8_core::resample::{resample_rgb8_inlined, ResampleSpec};
 use candle_core::{Device, Tensor};
 
 use crate::weights::InputSpec;
-use crate::{Error, Result};
+use crate::{simd, Error, Result};
 
 /// A borrowed, row-major, interleaved RGB8 image.
 #[derive(Debug, Clone, Copy)]
@@ -49,8 +50,52 @@ pub fn rgb8_to_tensor(rgb: &[u8], w: usize, h: usize, spec: &InputSpec) -> Resul
     Ok(Tensor::from_vec(planes, (1, 3, h, w), &Device::Cpu)?)
 }
 
+/// The whole image resampled to `w × h` (bb8-core's
+/// [`ResampleSpec::whole_image`], the segmentation nets' input) as a `[1, 3,
+/// h, w]` tensor normalised as `spec` says. The same values as
+/// [`resample_rgb8`](bb8_core::resample::resample_rgb8) followed by
+/// [`rgb8_to_tensor`], with both loops compiled for the best SIMD level the
+/// CPU has (`simd.rs`).
+pub fn resize_to_tensor(
+    image: &ImageRgb8<'_>,
+    w: usize,
+    h: usize,
+    spec: &InputSpec,
+) -> Result<Tensor> {
+    let planes = simd::dispatch(ResizeKernel { image, w, h, spec })?;
+    Ok(Tensor::from_vec(planes, (1, 3, h, w), &Device::Cpu)?)
+}
+
+/// The loops of [`resize_to_tensor`].
+struct ResizeKernel<'a> {
+    image: &'a ImageRgb8<'a>,
+    w: usize,
+    h: usize,
+    spec: &'a InputSpec,
+}
+
+impl simd::Kernel for ResizeKernel<'_> {
+    type Output = Result<Vec<f32>>;
+
+    #[inline(always)]
+    fn run(self) -> Self::Output {
+        let Self { image, w, h, spec } = self;
+        let rs = ResampleSpec::whole_image(image.width, image.height, w, h);
+        let mut rgb = vec![0u8; w * h * 3];
+        resample_rgb8_inlined(image.data, image.width, image.height, &rs, &mut rgb)?;
+        rgb8_to_planes_inlined(&rgb, w, h, spec)
+    }
+}
+
 /// Interleaved RGB8 → planar normalised f32 (`3 × h × w`, channel-major).
 pub fn rgb8_to_planes(rgb: &[u8], w: usize, h: usize, spec: &InputSpec) -> Result<Vec<f32>> {
+    rgb8_to_planes_inlined(rgb, w, h, spec)
+}
+
+/// [`rgb8_to_planes`], forced inline so that [`resize_to_tensor`]'s dispatch
+/// compiles it for its SIMD level.
+#[inline(always)]
+fn rgb8_to_planes_inlined(rgb: &[u8], w: usize, h: usize, spec: &InputSpec) -> Result<Vec<f32>> {
     let n = w * h;
     if rgb.len() != n * 3 {
         return Err(Error::input(format!(
@@ -98,6 +143,42 @@ mod tests {
         assert!((v[0] - (-2.0)).abs() < 1e-6);
         assert!((v[2] - (128.0 / 255.0 - 0.5) / 0.25).abs() < 1e-6);
         assert!((v[4] - 2.0).abs() < 1e-6);
+    }
+
+    /// The dispatched resize (wider SIMD on this CPU where it has it) gives
+    /// the bits of the two baseline steps it fuses, at the pipeline's scale
+    /// and at one whose weights are not binary fractions.
+    #[test]
+    fn resize_to_tensor_is_resample_then_planes() {
+        let (w, h) = (640, 480);
+        let mut z = 0x2545_f491_4f6c_dd1du64;
+        let rgb: Vec<u8> = (0..w * h * 3)
+            .map(|_| {
+                z ^= z << 13;
+                z ^= z >> 7;
+                z ^= z << 17;
+                (z >> 24) as u8
+            })
+            .collect();
+        let image = ImageRgb8::new(&rgb, w, h).unwrap();
+        let spec = InputSpec {
+            mean_rgb: [0.485, 0.456, 0.406],
+            std_rgb: [0.229, 0.224, 0.225],
+            ..InputSpec::default()
+        };
+        for (ow, oh) in [(512, 384), (301, 227)] {
+            let got = resize_to_tensor(&image, ow, oh, &spec).unwrap();
+            let mut small = vec![0u8; ow * oh * 3];
+            let rs = ResampleSpec::whole_image(w, h, ow, oh);
+            bb8_core::resample::resample_rgb8(&rgb, w, h, &rs, &mut small).unwrap();
+            let want = rgb8_to_tensor(&small, ow, oh, &spec).unwrap();
+            assert_eq!(got.dims(), want.dims());
+            let bits = |t: &Tensor| -> Vec<u32> {
+                let v = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+                v.iter().map(|x| x.to_bits()).collect()
+            };
+            assert!(bits(&got) == bits(&want), "{ow}x{oh}");
+        }
     }
 
     #[test]

@@ -83,6 +83,22 @@ pub fn resample_rgb8(
     spec: &ResampleSpec,
     out: &mut [u8],
 ) -> Result<(), GeomError> {
+    resample_rgb8_inlined(src, src_w, src_h, spec, out)
+}
+
+/// [`resample_rgb8`] with its whole body forced inline into the caller, so
+/// that a caller compiled for more instruction-set features than the crate's
+/// target (for example inside a runtime SIMD dispatch, as bb8-candle runs the
+/// frame's resize) vectorizes the loops with them. The same operations in
+/// the same order: the bytes are the same as [`resample_rgb8`]'s.
+#[inline(always)]
+pub fn resample_rgb8_inlined(
+    src: &[u8],
+    src_w: usize,
+    src_h: usize,
+    spec: &ResampleSpec,
+    out: &mut [u8],
+) -> Result<(), GeomError> {
     if src_w == 0 || src_h == 0 || spec.out_w == 0 || spec.out_h == 0 {
         return Err(GeomError::OutOfRange);
     }
@@ -152,10 +168,14 @@ pub fn resample_rgb8(
                     let j0 = vc as usize;
                     let j1 = (j0 + 1).min(src_h - 1);
                     let fv = (vc - j0 as f64) as f32;
-                    let (s0, s1) = rows.load(j0, j1, |r, h_row| {
+                    let ((s0, s1), missing) = rows.assign(j0, j1);
+                    // Not a closure handed to `assign`: closures are not
+                    // forced inline (see `resample_rgb8_inlined`).
+                    for (r, s) in missing.into_iter().flatten() {
+                        let h_row = &mut rows.rows[s];
                         interpolate_row(src, (src_w, src_h), r, &taps, grey, &mut spans, h_row);
                         sum_column_samples(h_row, n_u, row_len);
-                    });
+                    }
                     (&rows.rows[s0][..row_len], &rows.rows[s1][..row_len], fv)
                 };
                 let pass = SampleRow {
@@ -265,6 +285,7 @@ impl Spans {
 
     /// Buffer holding source row `r` (`row` is the row's bytes) under the
     /// tile of `taps`, converting it into buffer `slot` if neither holds it.
+    #[inline(always)]
     fn get(
         &mut self,
         r: usize,
@@ -371,6 +392,9 @@ impl ColumnTaps {
     }
 }
 
+/// A source row and the [`RowCache`] slot it goes to.
+type RowSlot = (usize, usize);
+
 /// The interpolated rows of the two source rows read last, by row index.
 struct RowCache {
     rows: [[f32; ROW_FLOATS]; 2],
@@ -388,32 +412,30 @@ impl RowCache {
         self.tag = [usize::MAX; 2];
     }
 
-    /// Slots holding source rows `j0` and `j1`; a missing row is computed by
-    /// `interpolate` into a slot that does not hold the other one.
-    fn load(
-        &mut self,
-        j0: usize,
-        j1: usize,
-        mut interpolate: impl FnMut(usize, &mut [f32; ROW_FLOATS]),
-    ) -> (usize, usize) {
+    /// Slots holding source rows `j0` and `j1`, and the rows that are missing
+    /// with the slot each must be computed into, in order (a slot that does
+    /// not hold the other row). The tags already name the new rows.
+    #[inline(always)]
+    fn assign(&mut self, j0: usize, j1: usize) -> ((usize, usize), [Option<RowSlot>; 2]) {
+        let mut missing = [None; 2];
         let s0 = match self.tag.iter().position(|&r| r == j0) {
             Some(s) => s,
             None => {
                 let s = usize::from(self.tag[0] == j1);
-                interpolate(j0, &mut self.rows[s]);
+                missing[0] = Some((j0, s));
                 self.tag[s] = j0;
                 s
             }
         };
         if j1 == j0 {
-            return (s0, s0);
+            return ((s0, s0), missing);
         }
         let s1 = 1 - s0;
         if self.tag[s1] != j1 {
-            interpolate(j1, &mut self.rows[s1]);
+            missing[1] = Some((j1, s1));
             self.tag[s1] = j1;
         }
-        (s0, s1)
+        ((s0, s1), missing)
     }
 }
 
@@ -421,7 +443,7 @@ impl RowCache {
 /// and channel, grey for taps outside the image. Each tap is computed in 4
 /// lanes (its 3 channels and the next pixel's first one) and stored over the
 /// next tap's first lane, which that tap then overwrites.
-#[inline]
+#[inline(always)]
 fn interpolate_row(
     src: &[u8],
     (src_w, src_h): (usize, usize),
@@ -501,7 +523,7 @@ impl SampleRow<'_> {
     /// − top) · fv` over the column-summed rows; the sums carry over in `acc`
     /// to the next sample row, or the last row writes `(sum · inv + 0.5)`
     /// clamped and truncated to `out`.
-    #[inline]
+    #[inline(always)]
     fn accumulate(&self, acc: &mut [f32], out: &mut [u8], inv: f32) {
         match (self.first, self.last) {
             (true, true) => self.pass::<true, true>(acc, out, inv),
@@ -531,7 +553,7 @@ impl SampleRow<'_> {
 /// Sums the `n_u` column samples of each output column of a horizontally
 /// interpolated row (sample `i` of all columns is the run `i · n .. (i + 1)
 /// · n`) into the first run: `((s₀ + s₁) + s₂) + s₃`.
-#[inline]
+#[inline(always)]
 fn sum_column_samples(row: &mut [f32; ROW_FLOATS], n_u: usize, n: usize) {
     let (head, rest) = row.split_at_mut(n);
     for i in 1..n_u {

@@ -24,6 +24,7 @@ use super::im2col::{col2im, im2col};
 use super::params::ConvParams;
 use super::scratch::{Scratch, Slot};
 use super::strided::{contiguous, layout, matmul, View4};
+use crate::simd;
 
 /// 2D convolution of `x` `[n, c_in, h, w]` with `w` `[c_out, c_in / groups, kh, kw]` (no bias),
 /// giving `[n, c_out, h_out, w_out]`; differentiable in both arguments.
@@ -211,14 +212,19 @@ pub(crate) fn forward<T: Scratch>(
             .map(|c| forward_chunk(g, &x, &ws, w_off, c, none))
             .collect::<Result<_>>()?
     };
-    Ok(T::to_cpu_storage_owned(gather_chunks(
-        g, &chunks, &outs, ep,
-    )))
+    let y = simd::dispatch(GatherKernel {
+        g,
+        chunks: &chunks,
+        outs: &outs,
+        ep,
+    });
+    Ok(T::to_cpu_storage_owned(y))
 }
 
 /// The `[n, c_out, h_out · w_out]` output assembled from each chunk's per-group
 /// `[nb, c_out_g, pixels]` results, appended in output order with the epilogue `ep` applied:
 /// one pass over each value and no zeroed buffer first (a 16-channel 256×192 map is 3 MB).
+#[inline(always)]
 fn gather_chunks<T: WithDType>(
     g: &ConvGeom,
     chunks: &[Chunk],
@@ -247,6 +253,63 @@ fn gather_chunks<T: WithDType>(
     y
 }
 
+/// [`gather_chunks`] under [`simd::dispatch`].
+struct GatherKernel<'a, T> {
+    g: &'a ConvGeom,
+    chunks: &'a [Chunk],
+    outs: &'a [Vec<Vec<T>>],
+    ep: Epilogue<'a, T>,
+}
+
+impl<T: WithDType> simd::Kernel for GatherKernel<'_, T> {
+    type Output = Vec<T>;
+
+    #[inline(always)]
+    fn run(self) -> Vec<T> {
+        gather_chunks(self.g, self.chunks, self.outs, self.ep)
+    }
+}
+
+/// The im2col matrices of a chunk's images (`col`: one block of `c_in · kh · kw` rows per
+/// image) under [`simd::dispatch`].
+struct Im2colKernel<'a, 'x, T> {
+    x: &'a View4<'x, T>,
+    g: &'a ConvGeom,
+    c: &'a Chunk,
+    col: &'a mut [T],
+}
+
+impl<T: WithDType> simd::Kernel for Im2colKernel<'_, '_, T> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run(self) {
+        let Self { x, g, c, col } = self;
+        let (k_all, pt) = (g.c_in * g.kh * g.kw, c.pixels(g));
+        for (i, block) in col.chunks_exact_mut(k_all * pt).enumerate() {
+            im2col(x, g, c.n0 + i, 0..g.c_in, c.oh0..c.oh1, block, pt);
+        }
+    }
+}
+
+/// [`Epilogue::apply`] under [`simd::dispatch`].
+struct EpilogueKernel<'a, T> {
+    ep: Epilogue<'a, T>,
+    out: &'a mut [T],
+    rows: usize,
+    pixels: usize,
+    ch0: usize,
+}
+
+impl<T: WithDType> simd::Kernel for EpilogueKernel<'_, T> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run(self) {
+        self.ep.apply(self.out, self.rows, self.pixels, self.ch0);
+    }
+}
+
 /// True when chunks should run on rayon's pool: more than one chunk and more than one thread
 /// allowed by `RAYON_NUM_THREADS` (candle's own rule for its matmul threads).
 fn parallel(n_chunks: usize) -> bool {
@@ -265,9 +328,12 @@ fn forward_chunk<T: Scratch>(
 ) -> Result<Vec<Vec<T>>> {
     let (k_all, pt) = (g.c_in * g.kh * g.kw, c.pixels(g));
     let mut col = T::take_len(Slot::Col, c.nb * k_all * pt);
-    for (i, block) in col.chunks_exact_mut(k_all * pt).enumerate() {
-        im2col(x, g, c.n0 + i, 0..g.c_in, c.oh0..c.oh1, block, pt);
-    }
+    simd::dispatch(Im2colKernel {
+        x,
+        g,
+        c,
+        col: &mut col,
+    });
     let col_s = T::to_cpu_storage_owned(col);
     let outs = (0..g.groups)
         .map(|grp| {
@@ -277,7 +343,13 @@ fn forward_chunk<T: Scratch>(
                 grp * g.k_g() * pt,
             );
             let mut yg = matmul::<T>(ws, &weight_layout(g, w_off, grp, c.nb, false), &col_s, &rl)?;
-            ep.apply(&mut yg, g.c_out_g(), pt, grp * g.c_out_g());
+            simd::dispatch(EpilogueKernel {
+                ep,
+                out: &mut yg,
+                rows: g.c_out_g(),
+                pixels: pt,
+                ch0: grp * g.c_out_g(),
+            });
             Ok(yg)
         })
         .collect();

@@ -30,6 +30,7 @@ impl<T: WithDType> Epilogue<'_, T> {
 
     /// Applies the epilogue to `out`, a `[nb, rows, pixels]` block whose row `r` belongs to
     /// output channel `ch0 + r`.
+    #[inline(always)]
     pub fn apply(&self, out: &mut [T], rows: usize, pixels: usize, ch0: usize) {
         if self.is_none() {
             return;
@@ -44,6 +45,7 @@ impl<T: WithDType> Epilogue<'_, T> {
 
     /// Appends `src`, values of output channel `ch`, to `dst` with the epilogue applied: the
     /// same values as [`apply`](Self::apply), in the pass that copies them.
+    #[inline(always)]
     pub fn extend_applied(&self, dst: &mut Vec<T>, src: &[T], ch: usize) {
         if self.is_none() {
             dst.extend_from_slice(src);

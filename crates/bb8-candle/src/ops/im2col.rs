@@ -37,7 +37,7 @@ fn input_index(o: usize, tap: usize, pad: usize, stride: usize) -> usize {
 
 /// `dst[i] = src[i * step]` for every `i` of `dst`; `src` must reach that far. Stride 2 (the
 /// downsampling convs) reads pairs, which the compiler turns into vector shuffles.
-#[inline]
+#[inline(always)]
 fn gather<T: Copy>(dst: &mut [T], src: &[T], step: usize) {
     let Some(last) = dst.len().checked_sub(1) else {
         return;
@@ -80,6 +80,8 @@ fn scatter_add<T: WithDType>(dst: &mut [T], src: &[T], step: usize) {
 
 /// Writes the column matrix of image `n`, input channels `chans`, output rows `rows` into
 /// `col` (row stride `ld`, at least the band's pixel count). Zero padding is written as zeros.
+/// Forced inline so that the conv's SIMD dispatch (`simd.rs`) compiles it for its level.
+#[inline(always)]
 pub(crate) fn im2col<T: WithDType>(
     x: &View4<'_, T>,
     g: &ConvGeom,
