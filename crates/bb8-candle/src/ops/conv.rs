@@ -196,7 +196,7 @@ pub(crate) fn forward<T: Scratch>(
 
     let chunks = g.chunks(g.c_in * g.kh * g.kw);
     if chunks.len() == 1 && g.groups == 1 {
-        let mut outs = forward_chunk(g, &x, &ws, w_off, &chunks[0], ep)?;
+        let mut outs = forward_chunk(g, &x, &ws, w_off, &chunks[0], ep, true)?;
         return Ok(T::to_cpu_storage_owned(outs.pop().unwrap_or_default()));
     }
     // The epilogue runs in the pass that gathers the chunks' outputs.
@@ -204,12 +204,12 @@ pub(crate) fn forward<T: Scratch>(
     let outs: Vec<Vec<Vec<T>>> = if parallel(chunks.len()) {
         chunks
             .par_iter()
-            .map(|c| forward_chunk(g, &x, &ws, w_off, c, none))
+            .map(|c| forward_chunk(g, &x, &ws, w_off, c, none, false))
             .collect::<Result<_>>()?
     } else {
         chunks
             .iter()
-            .map(|c| forward_chunk(g, &x, &ws, w_off, c, none))
+            .map(|c| forward_chunk(g, &x, &ws, w_off, c, none, false))
             .collect::<Result<_>>()?
     };
     let y = simd::dispatch(GatherKernel {
@@ -292,6 +292,37 @@ impl<T: WithDType> simd::Kernel for Im2colKernel<'_, '_, T> {
     }
 }
 
+/// A `[nb, pixels, rows]` GEMM result → `[nb, rows, pixels]` with the epilogue applied.
+struct TransposeKernel<'a, T> {
+    ep: Epilogue<'a, T>,
+    src: &'a [T],
+    rows: usize,
+    pixels: usize,
+    ch0: usize,
+}
+
+impl<T: WithDType> simd::Kernel for TransposeKernel<'_, T> {
+    type Output = Vec<T>;
+
+    #[inline(always)]
+    fn run(self) -> Vec<T> {
+        let Self {
+            ep,
+            src,
+            rows,
+            pixels,
+            ch0,
+        } = self;
+        let mut out = Vec::with_capacity(src.len());
+        for img in src.chunks_exact(rows * pixels) {
+            for r in 0..rows {
+                ep.extend_applied_iter(&mut out, img[r..].iter().step_by(rows).copied(), ch0 + r);
+            }
+        }
+        out
+    }
+}
+
 /// [`Epilogue::apply`] under [`simd::dispatch`].
 struct EpilogueKernel<'a, T> {
     ep: Epilogue<'a, T>,
@@ -316,8 +347,20 @@ fn parallel(n_chunks: usize) -> bool {
     n_chunks > 1 && candle_core::utils::get_num_threads() > 1
 }
 
+/// Convs with at most this many output channels (per group) run their GEMM pixel-major when
+/// they are one chunk (see [`forward_chunk`]).
+const PIXEL_MAJOR_MAX_C_OUT: usize = 32;
+
 /// im2col + GEMM of one chunk: the `[nb, c_out_g, pixels]` output of each group, with the
 /// epilogue applied while it is still in cache.
+///
+/// With `pixel_major_ok` (the conv is this one chunk, as a window net's layers are at batch 1),
+/// one image and few output channels, the GEMM computes the pixel-major product `colᵀ · Wᵀ` and the
+/// epilogue writes it back channel-major. gemm's AVX-512 f32 kernels cover 64 rows at a time,
+/// so `W · col` with 16 or 32 channel rows leaves most of each kernel idle. Measured on the
+/// corner net (`nets` bench, thread CPU time, one thread): 1.43 and 1.35 ms → 1.19 and 1.17
+/// ms. The multi-chunk layers of the segmentation nets got slower (their outputs are copied
+/// once more), so they keep the channel-major product.
 fn forward_chunk<T: Scratch>(
     g: &ConvGeom,
     x: &View4<'_, T>,
@@ -325,6 +368,7 @@ fn forward_chunk<T: Scratch>(
     w_off: usize,
     c: &Chunk,
     ep: Epilogue<'_, T>,
+    pixel_major_ok: bool,
 ) -> Result<Vec<Vec<T>>> {
     let (k_all, pt) = (g.c_in * g.kh * g.kw, c.pixels(g));
     let mut col = T::take_len(Slot::Col, c.nb * k_all * pt);
@@ -342,6 +386,22 @@ fn forward_chunk<T: Scratch>(
                 &[k_all * pt, pt, 1],
                 grp * g.k_g() * pt,
             );
+            let m = g.c_out_g();
+            if pixel_major_ok && c.nb == 1 && m <= PIXEL_MAJOR_MAX_C_OUT {
+                let lt = layout(
+                    &[c.nb, pt, g.k_g()],
+                    &[k_all * pt, 1, pt],
+                    grp * g.k_g() * pt,
+                );
+                let yt = matmul::<T>(&col_s, &lt, ws, &weight_layout(g, w_off, grp, c.nb, true))?;
+                return Ok(simd::dispatch(TransposeKernel {
+                    ep,
+                    src: &yt,
+                    rows: m,
+                    pixels: pt,
+                    ch0: grp * m,
+                }));
+            }
             let mut yg = matmul::<T>(ws, &weight_layout(g, w_off, grp, c.nb, false), &col_s, &rl)?;
             simd::dispatch(EpilogueKernel {
                 ep,

@@ -55,6 +55,13 @@ impl<T: WithDType> Epilogue<'_, T> {
         }
     }
 
+    /// [`extend_applied`](Self::extend_applied) from an iterator.
+    #[inline(always)]
+    pub fn extend_applied_iter(&self, dst: &mut Vec<T>, src: impl Iterator<Item = T>, ch: usize) {
+        let f = self.of_channel(ch);
+        dst.extend(src.map(f));
+    }
+
     fn is_none(&self) -> bool {
         self.bias.is_none() && self.act == Activation::Identity
     }

@@ -121,6 +121,16 @@ pub(crate) fn matmul<T: WithDType>(
     }
     check_in_bounds(T::cpu_storage_as_slice(lhs)?.len(), lhs_l)?;
     check_in_bounds(T::cpu_storage_as_slice(rhs)?.len(), rhs_l)?;
+    // candle 0.11 stacks the batches of lhs into the rows of one matrix when rhs is
+    // batch-invariant and lhs's batch stride is m · k, which is only right for a row-major lhs.
+    let (ls, rs) = (lhs_l.stride(), rhs_l.stride());
+    if b > 1 && rs[0] == 0 && ls[0] == m * k && ls[2] != 1 {
+        bail!(
+            "matmul: a batched column-major lhs {:?} / {:?} with a broadcast rhs is not supported",
+            lhs_l.dims(),
+            ls
+        )
+    }
     let out = lhs.matmul(rhs, (b, m, n, k), lhs_l, rhs_l)?;
     T::cpu_storage_data(out)
 }
