@@ -50,12 +50,11 @@ impl<T: WithDType> Epilogue<'_, T> {
         if self.is_none() {
             dst.extend_from_slice(src);
         } else {
-            let f = self.of_channel(ch);
-            dst.extend(src.iter().map(|&v| f(v)));
+            self.extend_applied_iter(dst, src.iter().copied(), ch);
         }
     }
 
-    /// [`extend_applied`](Self::extend_applied) from an iterator.
+    /// [`extend_applied`](Self::extend_applied) from an iterator (e.g. a strided one).
     #[inline(always)]
     pub fn extend_applied_iter(&self, dst: &mut Vec<T>, src: impl Iterator<Item = T>, ch: usize) {
         let f = self.of_channel(ch);
