@@ -20,6 +20,7 @@ usage: scripts/widen_coarse.py IN.safetensors OUT.safetensors [SEED]
 """
 
 import json
+import os
 import sys
 
 import numpy as np
@@ -34,11 +35,16 @@ def main():
     if len(sys.argv) not in (3, 4):
         sys.exit(__doc__.strip().splitlines()[-1])  # the usage line
     src, dst = sys.argv[1], sys.argv[2]
+    if not os.path.isfile(src):
+        sys.exit(f"error: {src}: no such weights file")
     rng = np.random.default_rng(int(sys.argv[3]) if len(sys.argv) == 4 else 0)
-    with safe_open(src, "np") as f:
-        meta = f.metadata()
-    tensors = load_file(src)
-    nets = json.loads(meta["bb8.nets"])
+    try:
+        with safe_open(src, "np") as f:
+            meta = f.metadata() or {}
+        tensors = load_file(src)
+        nets = json.loads(meta["bb8.nets"])
+    except Exception as e:  # noqa: BLE001 (safetensors raises its own error type)
+        sys.exit(f"error: {src}: not a bb8 weights file ({e})")
     cfg = nets.get("coarse")
     if cfg is None:
         sys.exit(f"error: {src}: no coarse net")
@@ -50,6 +56,10 @@ def main():
             sys.exit(f"error: {src}: coarse layer {i} has {layer['c_out']} channels, more than the wide preset's {wide}")
     out = dict(tensors)
     c_in_old, c_in_new = 3, 3
+    names = [f"coarse.trunk.{i}.{p}" for i in range(len(layers)) for p in ("weight", "bias")]
+    missing = [n for n in names + ["coarse.head.weight"] if n not in tensors]
+    if missing:
+        sys.exit(f"error: {src}: missing tensor(s) {', '.join(missing)}")
     for i, (layer, wide) in enumerate(zip(layers, WIDE_CHANNELS)):
         w = tensors[f"coarse.trunk.{i}.weight"]
         b = tensors[f"coarse.trunk.{i}.bias"]
@@ -70,7 +80,15 @@ def main():
     out["coarse.head.weight"] = new_head
     meta = dict(meta)
     meta["bb8.nets"] = json.dumps(nets, separators=(",", ":"))
-    save_file(out, dst, metadata=meta)
+    # Written beside the destination and renamed, so a failed write leaves no half file.
+    tmp = dst + ".partial"
+    try:
+        save_file(out, tmp, metadata=meta)
+        os.replace(tmp, dst)
+    except Exception as e:  # noqa: BLE001
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        sys.exit(f"error: {dst}: {e}")
     print(f"{dst}: coarse net widened to {WIDE_CHANNELS} channels, same function")
 
 
