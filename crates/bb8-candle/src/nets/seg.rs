@@ -40,20 +40,8 @@ pub struct SegNetConfig {
 
 impl SegNetConfig {
     /// The compact coarse net f¹ (output stride 16).
-    #[rustfmt::skip]
     pub fn coarse_tiny(n_objects: usize) -> Self {
-        Self {
-            n_objects,
-            layers: vec![
-                ConvSpec::c3(8, 2),
-                ConvSpec::c3(16, 2),
-                ConvSpec::c3(32, 2),
-                ConvSpec::c3(48, 2),
-                ConvSpec::c3_dilated(48, 2),
-                ConvSpec::c3_dilated(48, 4),
-            ],
-            stride_px: COARSE_STRIDE_PX,
-        }
+        Self::coarse(n_objects, [8, 16, 32, 48])
     }
 
     /// A wider coarse net for sets of several objects, which share one trunk:
@@ -61,17 +49,25 @@ impl SegNetConfig {
     /// 8–48, about 2× its FLOPs. Each of its layers is at least as wide as the
     /// tiny net's, so a tiny net can be grown into it with the same function
     /// (`scripts/widen_coarse.py`).
-    #[rustfmt::skip]
     pub fn coarse_wide(n_objects: usize) -> Self {
+        Self::coarse(n_objects, [16, 24, 40, 64])
+    }
+
+    /// The coarse presets' layers: four stride-2 3×3 convs of `widths`
+    /// channels (output stride 16), then two dilated 3×3 convs (dilation 2
+    /// and 4) as wide as the last, for the receptive field.
+    #[rustfmt::skip]
+    fn coarse(n_objects: usize, widths: [usize; 4]) -> Self {
+        let [c1, c2, c3, c4] = widths;
         Self {
             n_objects,
             layers: vec![
-                ConvSpec::c3(16, 2),
-                ConvSpec::c3(24, 2),
-                ConvSpec::c3(40, 2),
-                ConvSpec::c3(64, 2),
-                ConvSpec::c3_dilated(64, 2),
-                ConvSpec::c3_dilated(64, 4),
+                ConvSpec::c3(c1, 2),
+                ConvSpec::c3(c2, 2),
+                ConvSpec::c3(c3, 2),
+                ConvSpec::c3(c4, 2),
+                ConvSpec::c3_dilated(c4, 2),
+                ConvSpec::c3_dilated(c4, 4),
             ],
             stride_px: COARSE_STRIDE_PX,
         }
