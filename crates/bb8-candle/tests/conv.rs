@@ -34,6 +34,11 @@ const CASES: &[Case] = &[
     case(2, 16,  70,  99,  4, 3, 2, 2, 1, 2), // row bands with stride, padding and groups
     case(200, 8,  8,   8,  4, 3, 1, 1, 1, 1), // many images: several multi-image chunks
     case(70,  8,  8,   8,  6, 1, 0, 1, 1, 1), // many images, pointwise
+    // Direct path (f32, c_in · kh · kw <= 64): several row bands, 13 output channels (one
+    // full and one partial block of 8) and rows that end in a partial vector.
+    case(1,  3, 300, 203, 13, 3, 1, 2, 1, 1), // the coarse net's first layer, odd sizes
+    case(2,  3, 130,  75, 16, 3, 1, 1, 1, 1), // the fine net's, batch 2
+    case(1,  7,  40,  33,  9, 3, 2, 1, 2, 1), // dilation 2 at the limit (63)
 ];
 
 fn inputs(c: &Case, seed: u64, dtype: DType) -> (Tensor, Tensor) {

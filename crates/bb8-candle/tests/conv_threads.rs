@@ -12,11 +12,29 @@ use common::{case, flat, max_rel_err, Pcg32};
 
 #[test]
 fn serial_and_threaded_paths_match_reference() {
+    let mut direct = None;
     for threads in [1, 2] {
         // candle reads the variable at each call; rayon sizes its pool on first use (from 1).
         std::env::set_var("RAYON_NUM_THREADS", threads.to_string());
         assert_eq!(candle_core::utils::get_num_threads(), threads);
         check_cases();
+        check_direct(threads, &mut direct);
+    }
+}
+
+/// The f32 direct path (few input channels) in row bands: the reference to f32 rounding,
+/// and the same bits with any thread count (each output sums the same taps in one order).
+fn check_direct(threads: usize, first: &mut Option<Vec<f64>>) {
+    let c = case(2, 3, 140, 77, 11, 3, 1, 2, 1, 1);
+    let mut rng = Pcg32::new(77);
+    let x = rng.tensor(&c.x_dims(), DType::F32).unwrap();
+    let w = rng.tensor(&c.w_dims(), DType::F32).unwrap();
+    let y = flat(&conv2d(&x, &w, c.params()).unwrap());
+    let err = max_rel_err(&y, &c.reference(&flat(&x), &flat(&w)));
+    assert!(err < 1e-4, "{threads} threads: {err:e}");
+    match first {
+        Some(y1) => assert_eq!(&y, y1, "{threads} threads"),
+        None => *first = Some(y),
     }
 }
 

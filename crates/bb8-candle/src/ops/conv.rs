@@ -18,6 +18,7 @@ use candle_core::backend::BackendStorage;
 use candle_core::{bail, CpuStorage, CustomOp2, DType, Layout, Result, Shape, Tensor, WithDType};
 use rayon::prelude::*;
 
+use super::direct::DirectConv;
 use super::epilogue::Epilogue;
 use super::geom::{Chunk, ConvGeom};
 use super::im2col::{col2im, im2col};
@@ -159,7 +160,7 @@ fn scatter_rows<T: Copy>(
     }
 }
 
-pub(crate) fn forward<T: Scratch>(
+pub(crate) fn forward<T: DirectConv>(
     g: &ConvGeom,
     xs: &CpuStorage,
     xl: &Layout,
@@ -192,6 +193,16 @@ pub(crate) fn forward<T: Scratch>(
             scatter_rows(&yg, g.n, m, p, &mut y, g.c_out, p, (0, grp * m, 0));
         }
         return Ok(T::to_cpu_storage_owned(y));
+    }
+
+    if g.groups == 1 {
+        let w_all = T::cpu_storage_as_slice(&ws)?;
+        let Some(wv) = w_all.get(w_off..w_off + g.c_out * g.k_g()) else {
+            bail!("conv2d: weight storage shorter than its layout")
+        };
+        if let Some(y) = T::direct(g, &x, wv, ep) {
+            return Ok(T::to_cpu_storage_owned(y));
+        }
     }
 
     let chunks = g.chunks(g.c_in * g.kh * g.kw);

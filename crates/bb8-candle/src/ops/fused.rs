@@ -12,10 +12,10 @@ use candle_core::{bail, CpuStorage, CustomOp1, CustomOp2, CustomOp3, DType, Layo
 use candle_core::{Shape, Tensor, WithDType};
 
 use super::conv::{conv2d, conv_backward, forward};
+use super::direct::DirectConv;
 use super::epilogue::{Activation, Epilogue};
 use super::geom::ConvGeom;
 use super::params::ConvParams;
-use super::scratch::Scratch;
 
 /// `act(conv2d(x, w) + bias)` with the bias `[c_out]` broadcast over images and pixels, as one
 /// op; differentiable in `x`, `w` and `bias`.
@@ -75,7 +75,7 @@ fn bias_slice<'a, T: WithDType>(s: &'a CpuStorage, l: &Layout, c_out: usize) -> 
     }
 }
 
-fn forward_fused<T: Scratch>(
+fn forward_fused<T: DirectConv>(
     g: &ConvGeom,
     act: Activation,
     (xs, xl): (&CpuStorage, &Layout),

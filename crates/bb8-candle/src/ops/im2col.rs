@@ -38,7 +38,7 @@ fn input_index(o: usize, tap: usize, pad: usize, stride: usize) -> usize {
 /// `dst[i] = src[i * step]` for every `i` of `dst`; `src` must reach that far. Stride 2 (the
 /// downsampling convs) reads pairs, which the compiler turns into vector shuffles.
 #[inline(always)]
-fn gather<T: Copy>(dst: &mut [T], src: &[T], step: usize) {
+pub(crate) fn gather<T: Copy>(dst: &mut [T], src: &[T], step: usize) {
     let Some(last) = dst.len().checked_sub(1) else {
         return;
     };

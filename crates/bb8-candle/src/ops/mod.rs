@@ -11,6 +11,7 @@
 mod adamw;
 mod conv;
 mod conv_layer;
+mod direct;
 mod epilogue;
 mod fused;
 mod geom;

@@ -8,16 +8,19 @@ use std::cell::Cell;
 
 use candle_core::WithDType;
 
-/// Which buffer: the im2col matrix, or the gathered output gradient of the weight gradient.
+/// Which buffer: the im2col matrix, the gathered output gradient of the weight gradient, or
+/// the direct convolution's padded input (`direct.rs`; a slot of its own, as it is larger
+/// than a chunk's im2col matrix and would be re-zeroed after each smaller use).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Slot {
     Col = 0,
     Grad = 1,
+    Phased = 2,
 }
 
 thread_local! {
-    static F32: [Cell<Vec<f32>>; 2] = const { [Cell::new(Vec::new()), Cell::new(Vec::new())] };
-    static F64: [Cell<Vec<f64>>; 2] = const { [Cell::new(Vec::new()), Cell::new(Vec::new())] };
+    static F32: [Cell<Vec<f32>>; 3] = const { [const { Cell::new(Vec::new()) }; 3] };
+    static F64: [Cell<Vec<f64>>; 3] = const { [const { Cell::new(Vec::new()) }; 3] };
 }
 
 /// Dtypes with per-thread buffers.
