@@ -12,7 +12,10 @@
 //! structs). Rust fuses no multiply-adds and LLVM does not reorder float
 //! operations, so the values are the same at every level; only the speed
 //! changes. Where pulp knows no levels (or without its CPU detection) the
-//! kernel just runs.
+//! kernel just runs. The direct convolution (`ops/direct.rs`) is the one
+//! exception: it calls pulp's vector operations itself, with multiply-adds
+//! fused where the CPU has FMA, and its values are the same on all such
+//! CPUs.
 
 /// A loop nest to run under [`dispatch`].
 pub(crate) trait Kernel {

@@ -9,9 +9,13 @@
 //! [`CO`] output channels shares each load.
 //!
 //! Values: each output is `Σ x · w` over (input channel, kernel row, kernel column) in that
-//! order, starting from zero, then the epilogue (bias, activation); a multiply and an add,
-//! never fused, so every SIMD level, target, band split and thread count gives the same bits.
-//! They differ from the GEMM path's (another summation order, fused multiply-adds) by rounding.
+//! order, starting from zero, then the epilogue (bias, activation). The multiply-adds are fused
+//! where the CPU has FMA (pulp's `mul_add_e`: AVX2 + FMA and AVX-512 on x86-64, NEON on
+//! aarch64), so all of those, any band split and any thread count give the same bits; an x86-64
+//! CPU without FMA runs a multiply and an add (other rounding, not a slow software FMA). Fused
+//! multiply-adds were 0.83–0.93× the time of a multiply and an add on this project's AVX-512
+//! host (Zen 4) for the layers that take this path. The values differ from the GEMM path's
+//! (another summation order) by rounding.
 
 use rayon::prelude::*;
 
@@ -215,7 +219,7 @@ impl pulp::WithSimd for BandKernel<'_, '_> {
                             unreachable!("one vector of inputs per tap")
                         };
                         for (a, &wc) in acc.iter_mut().zip(wv) {
-                            *a = simd.add_f32s(*a, simd.mul_f32s(simd.splat_f32s(wc), xv));
+                            *a = simd.mul_add_e_f32s(simd.splat_f32s(wc), xv, *a);
                         }
                     }
                     let n_px = lanes.min(w_out - ow0);
