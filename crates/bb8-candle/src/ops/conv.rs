@@ -2,6 +2,8 @@
 //!
 //! Forward, per chunk of images or output rows that fits L2 (`geom::COL_CHUNK_ELEMS`):
 //! `col = im2col(x)`, `y[g] = W[g] · col[g]`. The output comes out of the GEMM in NCHW order.
+//! f32 layers that `direct::suits` (short reduction, at most 64 output channels) take the
+//! direct path of `direct.rs` instead; f64 always runs im2col + GEMM.
 //! Backward: `dW[g] = Σ dY[g] · col[g]ᵀ` and `dX = col2im(W[g]ᵀ · dY[g])`, both GEMMs, instead of
 //! candle's direct-loop `conv_transpose2d` for the input gradient.
 //!

@@ -1,7 +1,9 @@
 //! Fast, gradient-correct CPU tensor ops for small CNNs at batch 1, on top of candle.
 //!
 //! - [`conv2d`] / [`Conv2dLayer`]: im2col + GEMM convolution with a GEMM backward
-//!   (candle 0.11.1's input gradient is a direct loop).
+//!   (candle 0.11.1's input gradient is a direct loop); f32 layers with a short reduction
+//!   and at most 64 output channels (the nets' first layers and most of their trunks) run a
+//!   direct SIMD forward instead (`direct.rs`).
 //! - [`conv2d_bias_act`]: the same with the bias add and ReLU fused into the op, forward and
 //!   backward (what [`Conv2dLayer::forward_act`] runs).
 //! - [`adamw_update`]: one AdamW step of a variable in place, bit for bit the tensor-op formula.

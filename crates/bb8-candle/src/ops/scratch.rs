@@ -9,8 +9,8 @@ use std::cell::Cell;
 use candle_core::WithDType;
 
 /// Which buffer: the im2col matrix, the gathered output gradient of the weight gradient, or
-/// the direct convolution's padded input (`direct.rs`; a slot of its own, as it is larger
-/// than a chunk's im2col matrix and would be re-zeroed after each smaller use).
+/// the direct convolution's padded input band (`direct.rs`; a slot of its own, kept at its
+/// largest size and never re-zeroed, as the direct path writes every element it reads).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Slot {
     Col = 0,
