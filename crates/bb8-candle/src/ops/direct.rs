@@ -268,13 +268,15 @@ fn band_rows(g: &ConvGeom, threads: usize) -> usize {
 /// Dtypes of the conv op: f32 runs [`forward`] where it [`suits`]; f64 (gradient checks
 /// only) always runs im2col + GEMM.
 pub(crate) trait DirectConv: Scratch {
-    /// The direct convolution's output, or `None` to take the GEMM path.
+    /// The direct convolution's output, or `None` to take the GEMM path (the default).
     fn direct(
-        g: &ConvGeom,
-        x: &View4<'_, Self>,
-        w: &[Self],
-        ep: Epilogue<'_, Self>,
-    ) -> Option<Vec<Self>>;
+        _g: &ConvGeom,
+        _x: &View4<'_, Self>,
+        _w: &[Self],
+        _ep: Epilogue<'_, Self>,
+    ) -> Option<Vec<Self>> {
+        None
+    }
 }
 
 impl DirectConv for f32 {
@@ -288,16 +290,7 @@ impl DirectConv for f32 {
     }
 }
 
-impl DirectConv for f64 {
-    fn direct(
-        _: &ConvGeom,
-        _: &View4<'_, f64>,
-        _: &[f64],
-        _: Epilogue<'_, f64>,
-    ) -> Option<Vec<f64>> {
-        None
-    }
-}
+impl DirectConv for f64 {}
 
 /// Direct convolution of `x` with the contiguous OIHW weight `w` (one group, at least
 /// `c_out · c_in · kh · kw` values), epilogue applied: the `[n, c_out, h_out, w_out]` output.
