@@ -106,7 +106,14 @@ fn run(o: &Options) -> Result<(), String> {
         let k = im.camera.intrinsics;
         let t = Instant::now();
         let estimates = net
-            .estimate(&frame, &k, &EstimateOptions::default())
+            .estimate(
+                &frame,
+                &k,
+                &EstimateOptions {
+                    candidates: net.recommended_candidates(),
+                    ..EstimateOptions::default()
+                },
+            )
             .map_err(|e| format!("{}: {e}", im.rgb_path.display()))?;
         let estimate_ms = t.elapsed().as_secs_f64() * 1e3;
 

@@ -103,6 +103,7 @@ fn tiny_meta() -> WeightsMeta {
         },
         thresholds: Thresholds::default(),
         provenance: serde_json::json!({"command": "cargo run -p bb8-candle --example make_fixtures", "data": "random init, seed-free"}),
+        verifier: None,
     }
 }
 
@@ -300,6 +301,33 @@ fn main() {
         &dir.join("wrong_corner_order.safetensors"),
         &tensors,
         &with("bb8.objects", &serde_json::to_string(&objs).expect("json")),
+    );
+
+    // A candidate verifier (made-up coefficients), and one over features
+    // this build does not compute.
+    let verifier = bb8_candle::verify::Verifier::new(
+        [4.0, -1.0, 6.0, 0.0, 1.0, 0.0],
+        -4.0,
+        serde_json::json!({"data": "made up for the fixture"}),
+    );
+    let verifier_json = |v: &bb8_candle::verify::Verifier| serde_json::to_string(v).expect("json");
+    write_weights(
+        &dir.join("valid_verifier.safetensors"),
+        &WeightsMeta {
+            verifier: Some(verifier.clone()),
+            ..meta.clone()
+        },
+        &nets,
+        &meshes,
+        StoreDtype::F32,
+    )
+    .expect("valid with a verifier");
+    let mut unknown_feature = verifier.clone();
+    unknown_feature.features[2] = "area_px".into();
+    write_raw(
+        &dir.join("bad_verifier.safetensors"),
+        &tensors,
+        &with("bb8.verifier", &verifier_json(&unknown_feature)),
     );
 
     let dev = Device::Cpu;

@@ -8,8 +8,9 @@
 //!  "estimates": [{"obj_id": 1, "name": "ape", "R": [9 numbers, row-major], "t_mm": [x, y, z],
 //!                 "score": 0.93, "corners_px": [[u, v] × 8], "reprojection_rmse_px": 1.1,
 //!                 "center_px": [u, v], "box_px": [u_min, v_min, u_max, v_max], "range": "r2",
+//!                 "candidate": 0, "verification": null,
 //!                 "time_ms": {"resize": …, "coarse": …, "fine": …, "classifier": …,
-//!                             "corners": …, "pnp": …, "total": …}}]}
+//!                             "corners": …, "pnp": …, "verify": …, "total": …}}]}
 //! ```
 
 use serde::{Deserialize, Serialize};
@@ -34,7 +35,10 @@ pub struct StageTimesMs {
     pub corners: f64,
     /// EPnP with refinement.
     pub pnp: f64,
-    /// Sum of the stages.
+    /// Rendering and scoring candidate poses (several candidates only).
+    #[serde(default)]
+    pub verify: f64,
+    /// Sum of the stages (refinement iterations included).
     pub total: f64,
 }
 
@@ -47,6 +51,7 @@ impl From<&StageTimings> for StageTimesMs {
             classifier: t.classifier_s * MS_PER_S,
             corners: t.corners_s * MS_PER_S,
             pnp: t.pnp_s * MS_PER_S,
+            verify: t.verify_s * MS_PER_S,
             total: t.total_s() * MS_PER_S,
         }
     }
@@ -76,6 +81,13 @@ pub struct EstimateRecord {
     pub box_px: [f64; 4],
     /// The pose range the classifier chose (`"r1"`–`"r4"`), for symmetric objects.
     pub range: Option<String>,
+    /// Which candidate location it came from (0: the largest segmented component).
+    #[serde(default)]
+    pub candidate: usize,
+    /// The candidate verifier's probability that this is the object (0–1),
+    /// when several candidates were compared.
+    #[serde(default)]
+    pub verification: Option<f32>,
     /// Per-stage times \[ms\].
     pub time_ms: StageTimesMs,
 }
@@ -96,6 +108,8 @@ impl EstimateRecord {
             center_px: [e.center_px.x, e.center_px.y],
             box_px: [b.u_min, b.v_min, b.u_max, b.v_max],
             range: e.range.map(|r| format!("r{}", r.index() + 1)),
+            candidate: e.candidate,
+            verification: e.verification,
             time_ms: StageTimesMs::from(&e.timings),
         }
     }
@@ -143,6 +157,8 @@ mod tests {
             },
             range: Some(PoseRange::R2),
             refine_updates: 0,
+            candidate: 2,
+            verification: Some(0.75),
             timings: StageTimings {
                 resize_s: 0.001,
                 coarse_s: 0.002,
@@ -150,6 +166,7 @@ mod tests {
                 classifier_s: 0.0,
                 corners_s: 0.004,
                 pnp_s: 0.0005,
+                verify_s: 0.001,
                 ..StageTimings::default()
             },
         };
@@ -163,7 +180,10 @@ mod tests {
         assert_eq!(v["corners_px"][7][1], 14.0);
         assert_eq!(v["range"], "r2");
         assert!((v["time_ms"]["pnp"].as_f64().unwrap() - 0.5).abs() < 1e-12);
-        assert!((v["time_ms"]["total"].as_f64().unwrap() - 10.5).abs() < 1e-9);
+        assert_eq!(v["candidate"], 2);
+        assert_eq!(v["verification"], 0.75);
+        assert!((v["time_ms"]["verify"].as_f64().unwrap() - 1.0).abs() < 1e-12);
+        assert!((v["time_ms"]["total"].as_f64().unwrap() - 11.5).abs() < 1e-9);
         let back: EstimateRecord = serde_json::from_value(v).unwrap();
         assert_eq!(back, rec);
     }

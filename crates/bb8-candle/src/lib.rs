@@ -38,6 +38,7 @@ pub mod pipeline;
 pub mod preprocess;
 pub mod refine;
 mod simd;
+pub mod verify;
 pub mod weights;
 
 pub use error::{Error, Result};

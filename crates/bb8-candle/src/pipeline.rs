@@ -17,7 +17,8 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 
 use bb8_core::components::{
-    label_components, threshold, Component, Connectivity, GridSize, COARSE_CELL_PX, FINE_CELL_PX,
+    label_components, largest_components, threshold, Component, Connectivity, GridSize,
+    COARSE_CELL_PX, FINE_CELL_PX,
 };
 use bb8_core::nalgebra::Point2;
 use bb8_core::resample::resample_rgb8;
@@ -34,6 +35,7 @@ use crate::preprocess::{resize_to_tensor, rgb8_to_planes, rgb8_to_tensor, ImageR
 use crate::refine::{
     RefineCtx, RefineKind, RefineTiming, Refined, RenderScratch, MAX_REFINE_ITERATIONS,
 };
+use crate::verify::{render_features, AgreementScratch, CandidateFeatures};
 use crate::weights::{NetConfig, NetRole, ObjectInfo, WeightsFile, WeightsMeta};
 use crate::{Error, Result};
 
@@ -83,6 +85,9 @@ pub struct StageTimings {
     pub corners_s: f64,
     /// EPnP with refinement.
     pub pnp_s: f64,
+    /// Rendering candidate poses and scoring them for the verifier (zero
+    /// with one candidate).
+    pub verify_s: f64,
     /// Refinement iterations run (§3.4).
     pub refine_iterations: usize,
     /// Each refinement iteration; entries past `refine_iterations` are zero.
@@ -98,6 +103,7 @@ impl StageTimings {
             + self.classifier_s
             + self.corners_s
             + self.pnp_s
+            + self.verify_s
             + self.refine.iter().map(RefineTiming::total_s).sum::<f64>()
     }
 }
@@ -124,12 +130,21 @@ pub struct Estimate {
     pub range: Option<PoseRange>,
     /// Refinement updates applied to the pose (at most the iterations asked).
     pub refine_updates: usize,
-    /// Per-stage times for this object (shared stages counted in full).
+    /// Which candidate location it came from: 0 for the largest coarse
+    /// component (always, with one candidate or known boxes), k for the
+    /// (k+1)-th largest.
+    pub candidate: usize,
+    /// The candidate verifier's probability (0–1) that this candidate is
+    /// the object ([`crate::verify::Verifier`]), when several candidates
+    /// were compared; `None` otherwise.
+    pub verification: Option<f32>,
+    /// Per-stage times for this object (shared stages counted in full; with
+    /// several candidates, every candidate's per-object stages summed).
     pub timings: StageTimings,
 }
 
 /// Options of one [`Bb8::estimate`] call.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct EstimateOptions {
     /// Only these objects (BOP ids); `None`: every object of the set.
     pub objects: Option<Vec<u32>>,
@@ -142,7 +157,37 @@ pub struct EstimateOptions {
     pub refine_iterations: usize,
     /// Which refiner to run.
     pub refine_kind: RefineKind,
+    /// Candidate locations tried per object (1 to [`MAX_CANDIDATES`];
+    /// default 1). With 1, the paper's rule: the largest coarse component.
+    /// With more, the largest components each go through the fine net,
+    /// the window, the corner net and EPnP, and the pose whose colour
+    /// rendering agrees best with the image is kept
+    /// ([`crate::verify::color_agreement`]; needs the objects' meshes in the
+    /// weights file). Ignored with `known_boxes`.
+    pub candidates: usize,
 }
+
+impl Default for EstimateOptions {
+    fn default() -> Self {
+        Self {
+            objects: None,
+            known_boxes: None,
+            refine_iterations: 0,
+            refine_kind: RefineKind::default(),
+            candidates: 1,
+        }
+    }
+}
+
+/// Most candidate locations per object ([`EstimateOptions::candidates`]).
+pub const MAX_CANDIDATES: usize = 8;
+
+/// Candidate locations per object that [`Bb8::recommended_candidates`]
+/// gives a set with a verifier: on held-out synthetic frames of the LM-O
+/// set (60 frames of 8 objects, `bb8 synth --seed 993`) 4 candidates scored
+/// as 8 (pooled AR_MSPD 0.214 both, one candidate 0.180, two 0.212), at
+/// half the windows.
+pub const RECOMMENDED_CANDIDATES: usize = 4;
 
 /// Loaded nets and object data, ready to estimate poses.
 #[derive(Debug)]
@@ -238,6 +283,21 @@ impl Bb8 {
         self.objects.iter().map(|o| o.info.obj_id).collect()
     }
 
+    /// The candidate verifier of the set, if one was fitted (`bb8 fit-verifier`).
+    pub fn verifier(&self) -> Option<&crate::verify::Verifier> {
+        self.meta.verifier.as_ref()
+    }
+
+    /// [`RECOMMENDED_CANDIDATES`] for a set with a candidate verifier, 1
+    /// (the paper's largest component) for one without.
+    pub fn recommended_candidates(&self) -> usize {
+        if self.meta.verifier.is_some() {
+            RECOMMENDED_CANDIDATES
+        } else {
+            1
+        }
+    }
+
     /// Estimates the poses of the visible objects in `image` taken with
     /// intrinsics `k`. Objects that are not found are absent from the result.
     pub fn estimate(
@@ -248,18 +308,7 @@ impl Bb8 {
     ) -> Result<Vec<Estimate>> {
         k.validate()?;
         ImageRgb8::new(image.data, image.width, image.height)?;
-        let wanted: Vec<usize> = match &opts.objects {
-            None => (0..self.objects.len()).collect(),
-            Some(ids) => ids
-                .iter()
-                .map(|id| {
-                    self.objects
-                        .iter()
-                        .position(|o| o.info.obj_id == *id)
-                        .ok_or_else(|| Error::input(format!("this weights set has no object {id}")))
-                })
-                .collect::<Result<_>>()?,
-        };
+        let wanted = self.wanted(opts)?;
         if opts.refine_iterations > MAX_REFINE_ITERATIONS {
             return Err(Error::input(format!(
                 "{} refinement iterations asked; at most {MAX_REFINE_ITERATIONS}",
@@ -271,51 +320,185 @@ impl Bb8 {
                 self.refine_ctx(self.objects[i].info.obj_id, opts.refine_kind)?;
             }
         }
-        let mut shared = StageTimings::default();
-        let located: Vec<(usize, Option<Located>)> = match &opts.known_boxes {
-            Some(boxes) => wanted
-                .iter()
-                .map(|&i| {
-                    let b = boxes.get(&self.objects[i].info.obj_id).copied();
-                    (
-                        i,
-                        b.map(|b| Located {
-                            center_px: b.center(),
-                            box_px: b,
-                            score: 1.0,
-                            fine_s: 0.0,
-                        }),
-                    )
-                })
-                .collect(),
-            None => self.locate(image, &wanted, &mut shared)?,
+        if !(1..=MAX_CANDIDATES).contains(&opts.candidates) {
+            return Err(Error::input(format!(
+                "{} candidate locations asked; 1 to {MAX_CANDIDATES}",
+                opts.candidates
+            )));
+        }
+        let compare = opts.candidates > 1 && opts.known_boxes.is_none();
+        let verifier = match (&self.meta.verifier, compare) {
+            (Some(v), true) => Some(v),
+            (None, true) => {
+                return Err(Error::input(
+                    "several candidate locations asked, but this weights set has no candidate \
+                     verifier (`bb8 fit-verifier` fits one on synthetic frames)",
+                ))
+            }
+            (_, false) => None,
         };
-        let found: Vec<(usize, Located)> = located
-            .into_iter()
-            .filter_map(|(i, loc)| Some((i, loc?)))
-            .collect();
-        let mut prepared = map_objects(&found, |&(i, loc)| {
-            let mut t = shared;
-            t.fine_s = loc.fine_s;
-            self.prepare(image, i, loc, t)
-        })?;
-        let rows = self.corner_rows(&mut prepared)?;
-        let mut out = Vec::with_capacity(prepared.len());
-        for (p, row) in prepared.into_iter().zip(&rows) {
-            if let Some(e) = self.finish(image, k, p, row, opts)? {
-                out.push(e);
+        let (shared, by_object) =
+            self.solve_candidates(image, k, &wanted, opts, verifier.is_some())?;
+        let mut out = Vec::new();
+        for (_, mut mine) in by_object {
+            // Every candidate's per-object stages count, found or not.
+            let mut t = StageTimings {
+                resize_s: shared.resize_s,
+                coarse_s: shared.coarse_s,
+                ..StageTimings::default()
+            };
+            for s in &mine {
+                t.fine_s += s.p.t.fine_s;
+                t.classifier_s += s.p.t.classifier_s;
+                t.corners_s += s.p.t.corners_s;
+                t.pnp_s += s.p.t.pnp_s;
+                t.verify_s += s.p.t.verify_s;
+            }
+            mine.retain(|s| s.pose.is_some());
+            if let Some(v) = verifier {
+                for s in &mut mine {
+                    s.verification = s.features.as_ref().map(|f| v.probability(f));
+                }
+            }
+            let Some(mut best) = pick_candidate(mine) else {
+                continue;
+            };
+            best.p.t = t;
+            out.push(self.finish(image, k, best, opts)?);
+        }
+        let order = |e: &Estimate| {
+            wanted
+                .iter()
+                .position(|&i| self.objects[i].info.obj_id == e.obj_id)
+        };
+        out.sort_by_key(order);
+        Ok(out)
+    }
+
+    /// Every candidate location of the wanted objects (the
+    /// `opts.candidates` largest coarse components of each, or its known
+    /// box) with the pose the corner net and EPnP give it and the features
+    /// the candidate verifier scores: what `bb8 fit-verifier` learns from
+    /// (on frames with ground truth) and what [`Bb8::estimate`] chooses
+    /// among. Candidates without a pose are left out. Needs the objects'
+    /// meshes.
+    pub fn candidate_poses(
+        &self,
+        image: &ImageRgb8<'_>,
+        k: &Intrinsics,
+        opts: &EstimateOptions,
+    ) -> Result<Vec<CandidatePose>> {
+        k.validate()?;
+        ImageRgb8::new(image.data, image.width, image.height)?;
+        let wanted = self.wanted(opts)?;
+        if !(1..=MAX_CANDIDATES).contains(&opts.candidates) {
+            return Err(Error::input(format!(
+                "{} candidate locations asked; 1 to {MAX_CANDIDATES}",
+                opts.candidates
+            )));
+        }
+        let (_, by_object) = self.solve_candidates(image, k, &wanted, opts, true)?;
+        let mut out = Vec::new();
+        for (_, mine) in by_object {
+            for s in mine {
+                let (Some(pose), Some(features)) = (s.pose, s.features) else {
+                    continue;
+                };
+                out.push(CandidatePose {
+                    obj_id: self.objects[s.p.i].info.obj_id,
+                    rank: s.p.loc.rank,
+                    center_px: s.p.loc.center_px,
+                    box_px: s.p.loc.box_px,
+                    pose: pose.pose,
+                    features,
+                });
             }
         }
         Ok(out)
     }
 
-    /// Coarse-to-fine segmentation of every wanted object (paper §3.1).
+    /// The located, prepared and solved candidates of the objects `wanted`,
+    /// grouped by object index, with the shared stages' times; with
+    /// `features`, each posed candidate's verifier features.
+    fn solve_candidates(
+        &self,
+        image: &ImageRgb8<'_>,
+        k: &Intrinsics,
+        wanted: &[usize],
+        opts: &EstimateOptions,
+        features: bool,
+    ) -> Result<(StageTimings, BTreeMap<usize, Vec<Solved>>)> {
+        if features {
+            for &i in wanted {
+                self.mesh_of(self.objects[i].info.obj_id, "the candidate verifier")?;
+            }
+        }
+        let mut shared = StageTimings::default();
+        let located: Vec<(usize, Located)> = match &opts.known_boxes {
+            Some(boxes) => wanted
+                .iter()
+                .filter_map(|&i| {
+                    let b = boxes.get(&self.objects[i].info.obj_id).copied()?;
+                    Some((
+                        i,
+                        Located {
+                            center_px: b.center(),
+                            box_px: b,
+                            score: 1.0,
+                            fine_s: 0.0,
+                            rank: 0,
+                        },
+                    ))
+                })
+                .collect(),
+            None => self.locate(image, wanted, opts.candidates, &mut shared)?,
+        };
+        let mut prepared = map_objects(&located, |&(i, loc)| {
+            let mut t = shared;
+            t.fine_s = loc.fine_s;
+            self.prepare(image, i, loc, t)
+        })?;
+        let rows = self.corner_rows(&mut prepared)?;
+        let mut by_object: BTreeMap<usize, Vec<Solved>> = BTreeMap::new();
+        for (p, row) in prepared.into_iter().zip(&rows) {
+            let mut s = self.solve(k, p, row)?;
+            if features && s.pose.is_some() {
+                let t0 = Instant::now();
+                s.features = Some(self.features(image, k, &mut s)?);
+                s.p.t.verify_s = t0.elapsed().as_secs_f64();
+            }
+            by_object.entry(s.p.i).or_default().push(s);
+        }
+        Ok((shared, by_object))
+    }
+
+    /// Indices of the objects `opts` asks for (all by default), or an error
+    /// naming an id the set lacks.
+    fn wanted(&self, opts: &EstimateOptions) -> Result<Vec<usize>> {
+        match &opts.objects {
+            None => Ok((0..self.objects.len()).collect()),
+            Some(ids) => ids
+                .iter()
+                .map(|id| {
+                    self.objects
+                        .iter()
+                        .position(|o| o.info.obj_id == *id)
+                        .ok_or_else(|| Error::input(format!("this weights set has no object {id}")))
+                })
+                .collect(),
+        }
+    }
+
+    /// Coarse-to-fine segmentation of every wanted object (paper §3.1): up
+    /// to `candidates` locations per object, the largest coarse component
+    /// first, each with its share of the object's fine-stage time.
     fn locate(
         &self,
         image: &ImageRgb8<'_>,
         wanted: &[usize],
+        candidates: usize,
         t: &mut StageTimings,
-    ) -> Result<Vec<(usize, Option<Located>)>> {
+    ) -> Result<Vec<(usize, Located)>> {
         let [sw, sh] = self.meta.input.seg_input_wh;
         let t0 = Instant::now();
         let x = resize_to_tensor(image, sw, sh, &self.meta.input)?;
@@ -327,15 +510,24 @@ impl Bb8 {
         t.coarse_s = t1.elapsed().as_secs_f64();
         let grid = GridSize::new(gw, gh);
         let fine_grid = GridSize::new(gw * 2, gh * 2);
-        map_objects(wanted, |&i| {
+        let per_object = map_objects(wanted, |&i| {
             let t2 = Instant::now();
             let probs: Vec<f32> = coarse[i].iter().flatten().copied().collect();
-            let loc = self.locate_one(&x, i, &probs, grid, fine_grid, image)?;
-            let fine_s = t2.elapsed().as_secs_f64();
-            Ok((i, loc.map(|l| Located { fine_s, ..l })))
-        })
+            let mut locs = self.locate_one(&x, i, &probs, grid, fine_grid, image, candidates)?;
+            let fine_s = t2.elapsed().as_secs_f64() / locs.len().max(1) as f64;
+            for l in &mut locs {
+                l.fine_s = fine_s;
+            }
+            Ok(locs.into_iter().map(|l| (i, l)).collect::<Vec<_>>())
+        })?;
+        Ok(per_object.into_iter().flatten().collect())
     }
 
+    /// The locations of object `obj`: for each of the `candidates` largest
+    /// coarse components, the fine net on its region and the largest fine
+    /// component under it (the coarse component itself when the fine net
+    /// rejects all of it).
+    #[allow(clippy::too_many_arguments)]
     fn locate_one(
         &self,
         x: &Tensor,
@@ -344,21 +536,59 @@ impl Bb8 {
         grid: GridSize,
         fine_grid: GridSize,
         image: &ImageRgb8<'_>,
-    ) -> Result<Option<Located>> {
+        candidates: usize,
+    ) -> Result<Vec<Located>> {
         let th = self.meta.thresholds;
         let n = coarse_probs.len();
         let mut mask = vec![false; n];
         threshold(coarse_probs, grid, f64::from(th.tau_coarse), &mut mask)?;
         let mut labels = vec![0u32; fine_grid.cell_count()?];
         let mut stack = vec![0u32; labels.len()];
-        let lab = label_components(&mask, grid, Connectivity::Eight, &mut labels, &mut stack)?;
-        let Some(c) = lab.largest else {
-            return Ok(None);
-        };
-        if (c.cell_count as u32) < th.min_coarse_cells {
-            return Ok(None);
+        let mut ranked = [None; MAX_CANDIDATES];
+        let ranked = &mut ranked[..candidates.min(MAX_CANDIDATES)];
+        let found = largest_components(
+            &mask,
+            grid,
+            Connectivity::Eight,
+            &mut labels,
+            &mut stack,
+            ranked,
+        )?;
+        let coarse_labels = labels[..n].to_vec();
+        let mut out = Vec::with_capacity(found);
+        for (rank, c) in ranked[..found].iter().flatten().enumerate() {
+            if (c.cell_count as u32) < th.min_coarse_cells {
+                break;
+            }
+            out.push(self.refine_location(
+                x,
+                obj,
+                (c, &coarse_labels, coarse_probs),
+                grid,
+                fine_grid,
+                image,
+                rank,
+            )?);
         }
-        // The fine net on the region of the component's cells plus context.
+        Ok(out)
+    }
+
+    /// The fine stage for coarse component `c` (labelled in `coarse_labels`,
+    /// probabilities `coarse_probs`) of object `obj`: the fine net on the
+    /// region of the component's cells plus context, thresholded under the
+    /// component's cells, and the largest fine component's centroid and box.
+    #[allow(clippy::too_many_arguments)]
+    fn refine_location(
+        &self,
+        x: &Tensor,
+        obj: usize,
+        (c, coarse_labels, coarse_probs): (&Component, &[u32], &[f32]),
+        grid: GridSize,
+        fine_grid: GridSize,
+        image: &ImageRgb8<'_>,
+        rank: usize,
+    ) -> Result<Located> {
+        let th = self.meta.thresholds;
         let b = c.box_cells;
         let (sw, sh) = (grid.width * COARSE_CELL_PX, grid.height * COARSE_CELL_PX);
         let u0 = (b.x_min * COARSE_CELL_PX).saturating_sub(FINE_CONTEXT_PX);
@@ -378,7 +608,7 @@ impl Bb8 {
                 if gx >= fine_grid.width || gy >= fine_grid.height {
                     continue;
                 }
-                if labels[(gy / 2) * grid.width + gx / 2] == c.label {
+                if coarse_labels[(gy / 2) * grid.width + gx / 2] == c.label {
                     fine_probs[gy * fine_grid.width + gx] = p;
                 }
             }
@@ -391,6 +621,7 @@ impl Bb8 {
             &mut fine_mask,
         )?;
         let mut fine_labels = vec![0u32; fine_probs.len()];
+        let mut stack = vec![0u32; fine_probs.len()];
         let fl = label_components(
             &fine_mask,
             fine_grid,
@@ -402,7 +633,7 @@ impl Bb8 {
             match fl.largest {
                 Some(f) => (f, fine_grid, &fine_probs, &fine_labels),
                 // The fine net rejected every cell: fall back to the coarse component.
-                None => (c, grid, coarse_probs, &labels[..n]),
+                None => (*c, grid, coarse_probs, coarse_labels),
             };
         let sum: f32 = probs
             .iter()
@@ -410,12 +641,13 @@ impl Bb8 {
             .filter(|(_, &l)| l == comp.label)
             .map(|(p, _)| *p)
             .sum();
-        Ok(Some(Located {
+        Ok(Located {
             center_px: comp.centroid_px(comp_grid, image.width, image.height)?,
             box_px: comp.box_px(comp_grid, image.width, image.height)?,
             score: (sum / comp.cell_count.max(1) as f32).clamp(0.0, 1.0),
             fine_s: 0.0,
-        }))
+            rank,
+        })
     }
 
     /// The window of object `i` (paper §3.2), its pose range from the
@@ -468,6 +700,7 @@ impl Bb8 {
             range,
             mirrored,
             win_rgb,
+            image_wh: (image.width, image.height),
             t,
         })
     }
@@ -496,31 +729,14 @@ impl Bb8 {
     }
 
     /// The pose of a prepared object from its corner-net output `row`:
-    /// un-mirroring, EPnP, the range's pose restored (§3.3), then the
-    /// refinement iterations (§3.4). `None` when no pose in front of the
-    /// camera explains the corners.
-    fn finish(
-        &self,
-        image: &ImageRgb8<'_>,
-        k: &Intrinsics,
-        p: Prepared,
-        row: &[f32],
-        opts: &EstimateOptions,
-    ) -> Result<Option<Estimate>> {
-        let Prepared {
-            i,
-            loc,
-            window,
-            range,
-            mirrored,
-            mut win_rgb,
-            mut t,
-        } = p;
-        let obj = &self.objects[i];
+    /// un-mirroring, EPnP, the range's pose restored (§3.3). No pose when no
+    /// pose in front of the camera explains the corners.
+    fn solve(&self, k: &Intrinsics, mut p: Prepared, row: &[f32]) -> Result<Solved> {
+        let obj = &self.objects[p.i];
         let s = self.meta.window_rule.size_px;
         let t1 = Instant::now();
         let slice = row
-            .get(16 * i..16 * (i + 1))
+            .get(16 * p.i..16 * (p.i + 1))
             .ok_or_else(|| Error::input("the corner net has too few outputs"))?;
         let mut corners_win: Corners2 = core::array::from_fn(|c| {
             Point2::new(
@@ -528,11 +744,11 @@ impl Bb8 {
                 denormalise(slice[2 * c + 1], s),
             )
         });
-        if let (true, Some(axis)) = (mirrored, obj.symmetry.axis()) {
+        if let (true, Some(axis)) = (p.mirrored, obj.symmetry.axis()) {
             corners_win = bb8_core::mirror::unmirror_corners(&corners_win, s as u32, axis.mirror)?;
         }
-        let corners_px = window.corners_to_image(&corners_win);
-        t.corners_s += t1.elapsed().as_secs_f64();
+        let corners_px = p.window.corners_to_image(&corners_win);
+        p.t.corners_s += t1.elapsed().as_secs_f64();
         let t2 = Instant::now();
         if corners_px
             .iter()
@@ -540,61 +756,137 @@ impl Bb8 {
         {
             return Err(Error::input("the corner net produced non-finite corners"));
         }
+        let no_pose = |p| Solved {
+            p,
+            pose: None,
+            features: None,
+            verification: None,
+        };
         let [sw, sh] = self.meta.input.seg_input_wh;
-        let cell_px = FINE_CELL_PX as f64
-            * (image.width as f64 / sw as f64).max(image.height as f64 / sh as f64);
+        // The image size is that of the frame the window came from.
+        let (img_w, img_h) = p.image_wh;
+        let cell_px =
+            FINE_CELL_PX as f64 * (img_w as f64 / sw as f64).max(img_h as f64 / sh as f64);
         if corners_collapsed(&corners_px, MIN_CORNER_EXTENT_CELLS * cell_px) {
-            return Ok(None);
+            return Ok(no_pose(p));
         }
         let sol = match epnp_corners(&obj.corners_obj, &corners_px, k, &self.epnp) {
             Ok(s) => s,
             // Corners that no pose in front of the camera explains: no estimate.
             Err(bb8_core::GeomError::BehindCamera | bb8_core::GeomError::Degenerate) => {
-                return Ok(None)
+                return Ok(no_pose(p))
             }
             Err(e) => return Err(e.into()),
         };
-        let pose = match range {
+        let pose = match p.range {
             Some(r) => obj.symmetry.restore_from_unmirrored(&sol.pose, r)?,
             None => sol.pose,
         };
-        t.pnp_s = t2.elapsed().as_secs_f64();
-        let mut refined = Refined {
+        p.t.pnp_s = t2.elapsed().as_secs_f64();
+        Ok(Solved {
+            p,
+            pose: Some(Refined {
+                pose,
+                corners_px,
+                reprojection_rmse_px: sol.reprojection_rmse_px,
+                updates: 0,
+                iterations: 0,
+                timings: Default::default(),
+            }),
+            features: None,
+            verification: None,
+        })
+    }
+
+    /// The verifier features of a solved candidate (with a pose): its
+    /// segmentation, and its pose's rendering against its unmirrored window
+    /// ([`crate::verify::render_features`]).
+    fn features(
+        &self,
+        image: &ImageRgb8<'_>,
+        k: &Intrinsics,
+        s: &mut Solved,
+    ) -> Result<CandidateFeatures> {
+        let pose = s
+            .pose
+            .as_ref()
+            .ok_or_else(|| Error::input("internal: features of a candidate without a pose"))?;
+        let obj_id = self.objects[s.p.i].info.obj_id;
+        let mesh = self.mesh_of(obj_id, "the candidate verifier")?;
+        if s.p.mirrored {
+            s.p.unmirror_window(image)?;
+        }
+        let size = self.meta.window_rule.size_px;
+        let r = render_features(
+            mesh,
+            &pose.pose,
+            &s.p.window.intrinsics(k)?,
+            &s.p.win_rgb,
+            size,
+            &mut AgreementScratch::default(),
+        )?;
+        Ok(CandidateFeatures {
+            seg_score: f64::from(s.p.loc.score),
+            rank: s.p.loc.rank as f64,
+            coverage: r.covered_px as f64 / (size * size) as f64,
+            color_agreement: r.color.map_or(0.0, f64::from),
+            gray_agreement: r.gray.map_or(0.0, f64::from),
+            reprojection_rmse_win_px: pose.reprojection_rmse_px * s.p.window.scale,
+        })
+    }
+
+    /// The estimate of a chosen candidate: its refinement iterations (§3.4)
+    /// when asked, then the record.
+    fn finish(
+        &self,
+        image: &ImageRgb8<'_>,
+        k: &Intrinsics,
+        s: Solved,
+        opts: &EstimateOptions,
+    ) -> Result<Estimate> {
+        let Solved {
+            mut p,
             pose,
-            corners_px,
-            reprojection_rmse_px: sol.reprojection_rmse_px,
-            updates: 0,
-            iterations: 0,
-            timings: Default::default(),
-        };
+            verification,
+            ..
+        } = s;
+        let mut refined =
+            pose.ok_or_else(|| Error::input("internal: a candidate without a pose was chosen"))?;
+        let obj = &self.objects[p.i];
         if opts.refine_iterations > 0 {
             let ctx = self.refine_ctx(obj.info.obj_id, opts.refine_kind)?;
-            if mirrored {
+            if p.mirrored {
                 // The refiner sees the unmirrored window.
-                resample_rgb8(
-                    image.data,
-                    image.width,
-                    image.height,
-                    &window.resample_spec(false),
-                    &mut win_rgb,
-                )?;
+                p.unmirror_window(image)?;
             }
-            refined = ctx.run(&win_rgb, &window, k, refined, opts.refine_iterations)?;
-            t.refine_iterations = refined.iterations;
-            t.refine = refined.timings;
+            refined = ctx.run(&p.win_rgb, &p.window, k, refined, opts.refine_iterations)?;
+            p.t.refine_iterations = refined.iterations;
+            p.t.refine = refined.timings;
         }
-        Ok(Some(Estimate {
+        Ok(Estimate {
             obj_id: obj.info.obj_id,
             pose: refined.pose,
             corners_px: refined.corners_px,
             reprojection_rmse_px: refined.reprojection_rmse_px,
-            score: loc.score,
-            center_px: loc.center_px,
-            box_px: loc.box_px,
-            range,
+            score: p.loc.score,
+            center_px: p.loc.center_px,
+            box_px: p.loc.box_px,
+            range: p.range,
             refine_updates: refined.updates,
-            timings: t,
-        }))
+            candidate: p.loc.rank,
+            verification: verification.map(|v| v as f32),
+            timings: p.t,
+        })
+    }
+
+    /// The mesh of object `obj_id`, or an error naming what needs it.
+    fn mesh_of(&self, obj_id: u32, needed_for: &str) -> Result<&ObjectMesh> {
+        self.meshes.get(&obj_id).ok_or_else(|| {
+            Error::input(format!(
+                "this weights file has no mesh for object {obj_id} (`mesh.{obj_id}.*`, format \
+                 1.1), which {needed_for} renders"
+            ))
+        })
     }
 
     /// The refiner of `kind` and the mesh of object `obj_id`, or an error
@@ -611,12 +903,7 @@ impl Bb8 {
                 kind.net_key(obj_id)
             ))
         })?;
-        let mesh = self.meshes.get(&obj_id).ok_or_else(|| {
-            Error::input(format!(
-                "this weights file has no mesh for object {obj_id} (`mesh.{obj_id}.*`, format \
-                 1.1); the refiner renders it, so refinement is unavailable"
-            ))
-        })?;
+        let mesh = self.mesh_of(obj_id, "the refiner")?;
         Ok(RefineCtx {
             net,
             mesh,
@@ -749,7 +1036,69 @@ struct Prepared {
     range: Option<PoseRange>,
     mirrored: bool,
     win_rgb: Vec<u8>,
+    /// Width and height of the frame \[px\].
+    image_wh: (usize, usize),
     t: StageTimings,
+}
+
+impl Prepared {
+    /// Resamples the window's pixels again without the mirroring (what the
+    /// refiner and the colour check see); clears `mirrored`.
+    fn unmirror_window(&mut self, image: &ImageRgb8<'_>) -> Result<()> {
+        resample_rgb8(
+            image.data,
+            image.width,
+            image.height,
+            &self.window.resample_spec(false),
+            &mut self.win_rgb,
+        )?;
+        self.mirrored = false;
+        Ok(())
+    }
+}
+
+/// A prepared candidate after the corner net and EPnP: its pose (`None`
+/// when no pose explains the corners), its verifier features when asked,
+/// and once compared, the verifier's probability.
+struct Solved {
+    p: Prepared,
+    pose: Option<Refined>,
+    features: Option<CandidateFeatures>,
+    verification: Option<f64>,
+}
+
+/// One candidate location of an object and its pose ([`Bb8::candidate_poses`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CandidatePose {
+    /// BOP object id.
+    pub obj_id: u32,
+    /// Rank of its coarse component by size (0: the largest; 0 for a known box).
+    pub rank: usize,
+    /// The 2D centre \[px\] its window was centred on.
+    pub center_px: Point2<f64>,
+    /// Its segmented 2D box \[px\].
+    pub box_px: Box2,
+    /// The pose the corner net and EPnP gave it (no refinement).
+    pub pose: ObjToCam,
+    /// What the candidate verifier scores.
+    pub features: CandidateFeatures,
+}
+
+/// The candidate to keep among one object's solved candidates (all with a
+/// pose): the most probable by the verifier, a candidate without a
+/// probability ranking below every candidate with one; on a tie, the larger
+/// component.
+fn pick_candidate(candidates: Vec<Solved>) -> Option<Solved> {
+    let key = |s: &Solved| s.verification.unwrap_or(f64::NEG_INFINITY);
+    candidates.into_iter().reduce(|best, c| {
+        let better =
+            key(&c) > key(&best) || (key(&c) == key(&best) && c.p.loc.rank < best.p.loc.rank);
+        if better {
+            c
+        } else {
+            best
+        }
+    })
 }
 
 /// A found object: its 2D centre, box, detection score, and the time its
@@ -760,6 +1109,8 @@ struct Located {
     box_px: Box2,
     score: f32,
     fine_s: f64,
+    /// Rank of its coarse component by size (0: the largest).
+    rank: usize,
 }
 
 #[cfg(test)]

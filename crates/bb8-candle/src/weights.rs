@@ -17,7 +17,7 @@ use crate::nets::{SegNet, SegNetConfig, WindowNet, WindowNetConfig, WindowNetKin
 use crate::{Error, Result};
 
 /// The format version this crate writes.
-pub const FORMAT_VERSION: &str = "1.1";
+pub const FORMAT_VERSION: &str = "1.2";
 /// The major version this crate reads; other majors are rejected.
 pub const FORMAT_MAJOR: u32 = 1;
 /// Largest weights file accepted \[bytes\]; shipped sets are a few MB.
@@ -43,6 +43,9 @@ pub mod keys {
     pub const THRESHOLDS: &str = "bb8.thresholds";
     /// JSON object: how the weights were made.
     pub const PROVENANCE: &str = "bb8.provenance";
+    /// Optional JSON [`crate::verify::Verifier`]: the candidate verifier
+    /// (format 1.2).
+    pub const VERIFIER: &str = "bb8.verifier";
 }
 
 /// How run time handles an object's symmetry (paper §3.3).
@@ -252,6 +255,8 @@ pub struct WeightsMeta {
     pub thresholds: Thresholds,
     /// Free-form provenance (data, steps, seed, validation scores, command).
     pub provenance: serde_json::Value,
+    /// The candidate verifier, when one was fitted (`bb8 fit-verifier`).
+    pub verifier: Option<crate::verify::Verifier>,
 }
 
 /// The role of a net key.
@@ -344,6 +349,10 @@ impl WeightsMeta {
             window_rule: parse(keys::WINDOW_RULE, get(keys::WINDOW_RULE)?)?,
             thresholds: parse(keys::THRESHOLDS, get(keys::THRESHOLDS)?)?,
             provenance: parse(keys::PROVENANCE, get(keys::PROVENANCE)?)?,
+            verifier: map
+                .get(keys::VERIFIER)
+                .map(|v| parse(keys::VERIFIER, v))
+                .transpose()?,
         };
         meta.validate()?;
         Ok(meta)
@@ -370,6 +379,9 @@ impl WeightsMeta {
             keys::PROVENANCE.into(),
             json(keys::PROVENANCE, &self.provenance)?,
         );
+        if let Some(v) = &self.verifier {
+            m.insert(keys::VERIFIER.into(), json(keys::VERIFIER, v)?);
+        }
         Ok(m)
     }
 
@@ -486,6 +498,10 @@ impl WeightsMeta {
                     format!("the `{required}` net is required"),
                 ));
             }
+        }
+        if let Some(v) = &self.verifier {
+            v.validate()
+                .map_err(|e| Error::metadata(keys::VERIFIER, e.to_string()))?;
         }
         Ok(())
     }
@@ -829,9 +845,36 @@ pub fn write_weights(
     .map_err(|e| Error::BadFile {
         what: e.to_string(),
     })?;
+    write_atomic(path, &bytes)
+}
+
+/// Writes the weights file `src_bytes` (a complete safetensors file) to
+/// `path` with its metadata replaced by `meta` and every tensor kept as it
+/// is (dtype and bytes): how a fitted candidate verifier is added to a set.
+/// `meta` must describe the same nets and objects (the file is checked by
+/// loading it back before it replaces anything).
+pub fn write_with_metadata(src_bytes: &[u8], meta: &WeightsMeta, path: &Path) -> Result<()> {
+    meta.validate()?;
+    let st = safetensors::SafeTensors::deserialize(src_bytes).map_err(|e| Error::BadFile {
+        what: e.to_string(),
+    })?;
+    let bytes =
+        safetensors::serialize(st.tensors(), Some(meta.to_map()?)).map_err(|e| Error::BadFile {
+            what: e.to_string(),
+        })?;
+    WeightsFile::from_bytes(&bytes)?;
+    write_atomic(path, &bytes)
+}
+
+/// Writes `bytes` to a temporary name beside `path`, then renames it, so a
+/// failure never leaves a half-written file.
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = path.with_extension("safetensors.partial");
-    std::fs::write(&tmp, &bytes).map_err(|e| Error::BadFile {
-        what: format!("{}: {e}", tmp.display()),
+    std::fs::write(&tmp, bytes).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        Error::BadFile {
+            what: format!("{}: {e}", tmp.display()),
+        }
     })?;
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);

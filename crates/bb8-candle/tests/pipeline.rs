@@ -291,3 +291,104 @@ fn objects_estimated_together_match_each_alone() {
     }
     assert!(found >= 1, "no pose at all: the test would check nothing");
 }
+
+#[test]
+fn candidate_counts_outside_the_range_or_without_a_verifier_are_errors() {
+    let net = bb8();
+    let rgb = image();
+    let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
+    for n in [0, bb8_candle::pipeline::MAX_CANDIDATES + 1] {
+        let opts = EstimateOptions {
+            candidates: n,
+            ..Default::default()
+        };
+        let err = net.estimate(&img, &k(), &opts).unwrap_err().to_string();
+        assert!(err.contains("candidate locations"), "{err}");
+    }
+    assert!(net.verifier().is_none());
+    assert_eq!(net.recommended_candidates(), 1);
+    let opts = EstimateOptions {
+        candidates: 3,
+        ..Default::default()
+    };
+    let err = net.estimate(&img, &k(), &opts).unwrap_err().to_string();
+    assert!(err.contains("fit-verifier"), "{err}");
+    // Known boxes need no verifier: there is one candidate per object.
+    let known = EstimateOptions {
+        known_boxes: Some(known_box()),
+        candidates: 3,
+        ..Default::default()
+    };
+    let est = net.estimate(&img, &k(), &known).unwrap();
+    assert!(est
+        .iter()
+        .all(|e| e.candidate == 0 && e.verification.is_none()));
+}
+
+#[test]
+fn the_verifier_keeps_the_most_probable_candidate() {
+    let plain = bb8();
+    let net = Bb8::from_file(&fixture("valid_verifier.safetensors")).unwrap();
+    let v = net.verifier().unwrap().clone();
+    assert_eq!(
+        net.recommended_candidates(),
+        bb8_candle::pipeline::RECOMMENDED_CANDIDATES
+    );
+    let rgb = image();
+    let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
+    // One candidate: the paper's pipeline, whatever the file holds.
+    let one = net
+        .estimate(&img, &k(), &EstimateOptions::default())
+        .unwrap();
+    let one_plain = plain
+        .estimate(&img, &k(), &EstimateOptions::default())
+        .unwrap();
+    assert_eq!(one.len(), one_plain.len());
+    for (a, b) in one.iter().zip(&one_plain) {
+        assert_eq!((a.pose, a.candidate, a.verification), (b.pose, 0, None));
+    }
+    let opts = EstimateOptions {
+        candidates: 4,
+        ..Default::default()
+    };
+    let cands = net.candidate_poses(&img, &k(), &opts).unwrap();
+    assert!(
+        cands.len() > 1,
+        "the fixture's random nets should give several candidates"
+    );
+    let mut ranks: Vec<usize> = cands.iter().map(|c| c.rank).collect();
+    ranks.dedup();
+    assert_eq!(ranks.len(), cands.len(), "one candidate per component");
+    assert!(ranks.iter().all(|&r| r < 4));
+    let best = cands
+        .iter()
+        .max_by(|a, b| {
+            v.probability(&a.features)
+                .total_cmp(&v.probability(&b.features))
+                .then(b.rank.cmp(&a.rank))
+        })
+        .unwrap();
+    let est = net.estimate(&img, &k(), &opts).unwrap();
+    assert_eq!(est.len(), 1);
+    let e = &est[0];
+    assert_eq!(
+        (e.candidate, e.center_px, e.pose),
+        (best.rank, best.center_px, best.pose)
+    );
+    let p = e.verification.unwrap();
+    assert!((f64::from(p) - v.probability(&best.features)).abs() < 1e-6);
+    for c in &cands {
+        let f = c.features;
+        assert!((0.0..=1.0).contains(&f.coverage) && (0.0..=1.0).contains(&f.seg_score));
+        assert!(f.color_agreement.abs() <= 1.0 && f.gray_agreement.abs() <= 1.0);
+        assert!(f.reprojection_rmse_win_px >= 0.0);
+    }
+    assert!(e.timings.verify_s > 0.0);
+    // Deterministic (timings aside).
+    let again = net.estimate(&img, &k(), &opts).unwrap();
+    let key = |e: &bb8_candle::Estimate| (e.pose, e.candidate, e.verification, e.center_px);
+    assert_eq!(
+        again.iter().map(key).collect::<Vec<_>>(),
+        est.iter().map(key).collect::<Vec<_>>()
+    );
+}

@@ -84,6 +84,11 @@ fn every_bad_file_gives_its_own_error() {
             "corner order",
         ),
         (
+            "bad_verifier.safetensors",
+            |e| matches!(e, Error::BadMetadata { key, what } if key == "bb8.verifier" && what.contains("area_px")),
+            "verifier",
+        ),
+        (
             "missing_tensor.safetensors",
             |e| matches!(e, Error::MissingTensor { name } if name == "corners.fc.1.bias"),
             "missing tensor",

@@ -73,6 +73,8 @@ pub struct EvalArgs {
     /// separates pose-net errors from localisation errors, not a BOP result
     #[arg(long)]
     known_boxes: bool,
+    #[command(flatten)]
+    candidates: crate::predict::CandidatesArg,
 }
 
 /// Runs `bb8 eval`.
@@ -107,7 +109,14 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<(), CliError> {
         )));
     }
     let wanted_overlays = overlay_images(args, &per_image)?;
-    let run = estimate_all(&net, &ds, &per_image, &wanted_overlays, args.known_boxes)?;
+    let run = estimate_all(
+        &net,
+        &ds,
+        &per_image,
+        &wanted_overlays,
+        args.known_boxes,
+        args.candidates.for_set(&net),
+    )?;
     let (estimates, times) = (run.estimates, run.times);
     bb8_data::write_results(&args.out, &estimates)?;
 
@@ -221,7 +230,7 @@ const KNOWN_BOXES_NOTE: &str = "localisation: the ground-truth visible boxes (--
 
 /// The ground-truth visible box of each object of `objs` in one image: of
 /// its most visible instance, for objects whose visible box is not empty.
-fn visible_boxes(scene: &Scene, im_id: u32, objs: &[u32]) -> BTreeMap<u32, Box2> {
+pub(crate) fn visible_boxes(scene: &Scene, im_id: u32, objs: &[u32]) -> BTreeMap<u32, Box2> {
     let mut best: BTreeMap<u32, (f64, Box2)> = BTreeMap::new();
     let (Some(gts), Some(infos)) = (scene.gt.get(&im_id), scene.gt_info.get(&im_id)) else {
         return BTreeMap::new();
@@ -247,6 +256,33 @@ fn visible_boxes(scene: &Scene, im_id: u32, objs: &[u32]) -> BTreeMap<u32, Box2>
     best.into_iter().map(|(id, (_, b))| (id, b)).collect()
 }
 
+/// Image `im_id` of `scene` (RGB8), its intrinsics and its path, or an error
+/// naming the file at fault.
+pub(crate) fn load_frame(
+    ds: &BopDataset,
+    scene: &Scene,
+    im_id: u32,
+) -> Result<(image::RgbImage, Intrinsics, PathBuf), CliError> {
+    let scene_id = scene.scene_id;
+    let cam = scene.camera.get(&im_id).ok_or_else(|| {
+        CliError::input(format!(
+            "{}: no camera for image {im_id}",
+            ds.scene_camera_path(scene_id).display()
+        ))
+    })?;
+    let k = Intrinsics::from_k_row_major(&cam.cam_k).map_err(|e| {
+        CliError::input(format!(
+            "{}: image {im_id}: cam_K: {e}",
+            ds.scene_camera_path(scene_id).display()
+        ))
+    })?;
+    let path = ds.rgb_path(scene_id, im_id);
+    let img = image::open(&path)
+        .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?
+        .to_rgb8();
+    Ok((img, k, path))
+}
+
 /// Runs the pipeline on every image of `per_image` for its objects (on the
 /// ground-truth visible boxes with `known_boxes`), and draws the overlays of
 /// the images in `overlays`.
@@ -256,6 +292,7 @@ fn estimate_all(
     per_image: &BTreeMap<(u32, u32), Vec<u32>>,
     overlays: &BTreeSet<(u32, u32)>,
     known_boxes: bool,
+    candidates: usize,
 ) -> Result<RunOutput, CliError> {
     let overlay_objects = overlay::objects_of(net)?;
     let mut drawn = BTreeMap::new();
@@ -267,22 +304,7 @@ fn estimate_all(
             e.insert(ds.scene(scene_id)?);
         }
         let scene = &scenes[&scene_id];
-        let cam = scene.camera.get(&im_id).ok_or_else(|| {
-            CliError::input(format!(
-                "{}: no camera for image {im_id}",
-                ds.scene_camera_path(scene_id).display()
-            ))
-        })?;
-        let k = Intrinsics::from_k_row_major(&cam.cam_k).map_err(|e| {
-            CliError::input(format!(
-                "{}: image {im_id}: cam_K: {e}",
-                ds.scene_camera_path(scene_id).display()
-            ))
-        })?;
-        let path = ds.rgb_path(scene_id, im_id);
-        let img = image::open(&path)
-            .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?
-            .to_rgb8();
+        let (img, k, path) = load_frame(ds, scene, im_id)?;
         let (w, h) = (img.width() as usize, img.height() as usize);
         let t0 = Instant::now();
         let image = ImageRgb8::new(img.as_raw(), w, h)
@@ -290,6 +312,7 @@ fn estimate_all(
         let opts = EstimateOptions {
             objects: Some(objs.clone()),
             known_boxes: known_boxes.then(|| visible_boxes(scene, im_id, objs)),
+            candidates,
             ..EstimateOptions::default()
         };
         let est = net

@@ -64,6 +64,8 @@ pub struct Stages {
     pub corners_s: f64,
     /// EPnP.
     pub pnp_s: f64,
+    /// Scoring candidate locations (several candidates only).
+    pub verify_s: f64,
     /// Everything else the pipeline reports (refinement).
     pub other_s: f64,
 }
@@ -71,7 +73,13 @@ pub struct Stages {
 impl Stages {
     /// The stages of a pipeline estimate.
     pub fn of(t: &StageTimings) -> Self {
-        let named = t.resize_s + t.coarse_s + t.fine_s + t.classifier_s + t.corners_s + t.pnp_s;
+        let named = t.resize_s
+            + t.coarse_s
+            + t.fine_s
+            + t.classifier_s
+            + t.corners_s
+            + t.pnp_s
+            + t.verify_s;
         Self {
             resize_s: t.resize_s,
             coarse_s: t.coarse_s,
@@ -79,12 +87,13 @@ impl Stages {
             classifier_s: t.classifier_s,
             corners_s: t.corners_s,
             pnp_s: t.pnp_s,
+            verify_s: t.verify_s,
             other_s: (t.total_s() - named).max(0.0),
         }
     }
 
     /// The stage names and values, in pipeline order.
-    fn named(&self) -> [(&'static str, f64); 7] {
+    fn named(&self) -> [(&'static str, f64); 8] {
         [
             ("resize", self.resize_s),
             ("coarse", self.coarse_s),
@@ -92,6 +101,7 @@ impl Stages {
             ("classifier", self.classifier_s),
             ("corners", self.corners_s),
             ("pnp", self.pnp_s),
+            ("verify", self.verify_s),
             ("refine", self.other_s),
         ]
     }
@@ -109,6 +119,7 @@ impl Stages {
             classifier_s: f(self.classifier_s, o.classifier_s),
             corners_s: f(self.corners_s, o.corners_s),
             pnp_s: f(self.pnp_s, o.pnp_s),
+            verify_s: f(self.verify_s, o.verify_s),
             other_s: f(self.other_s, o.other_s),
         }
     }

@@ -14,6 +14,7 @@ mod error;
 mod eval;
 mod eval_report;
 mod fig6;
+mod fit_verifier;
 mod overlay;
 mod predict;
 mod score;
@@ -59,6 +60,8 @@ struct Cli {
 enum Command {
     /// Run a weights set on every target image of a BOP split, write a BOP19 results CSV and score it
     Eval(eval::EvalArgs),
+    /// Fit a weights set's candidate verifier on synthetic frames and write the set with it
+    FitVerifier(fit_verifier::FitVerifierArgs),
     /// Estimate the poses of objects in images (one, several or a folder): JSON and overlay pictures
     Predict(predict::PredictArgs),
     /// Score a BOP19 results CSV against a BOP dataset split (AR_MSSD, AR_MSPD, ADD(-S), 2D projection, 5cm5°)
@@ -75,6 +78,7 @@ enum Command {
 fn dispatch(command: &Command, out: &mut dyn Write) -> Result<(), CliError> {
     match command {
         Command::Eval(args) => eval::run(args, out),
+        Command::FitVerifier(args) => fit_verifier::run(args, out),
         Command::Predict(args) => predict::run(args, out),
         Command::Score(args) => score::run(args, out),
         Command::Synth(args) => synth::run(args, out),

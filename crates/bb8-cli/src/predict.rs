@@ -20,6 +20,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use bb8_candle::json::{EstimateRecord, ImageRecord};
+use bb8_candle::pipeline::MAX_CANDIDATES;
 use bb8_candle::{Bb8, Estimate, EstimateOptions, ImageRgb8};
 use bb8_core::{Bbox3, Intrinsics};
 use bb8_data::viz::{draw_pose, ESTIMATE_BLUE};
@@ -51,7 +52,8 @@ Examples (the LM-O camera; the bundled LM-O development images):
 
 JSON: {\"weights\", \"camera\": {fx, fy, cx, cy}, \"images\": [one record per image: image, width,
 height, estimate_ms, overlay, estimates: [obj_id, name, R (row-major 3x3, object to camera), t_mm,
-score, corners_px, reprojection_rmse_px, center_px, box_px, range, time_ms per stage]]}.
+score, corners_px, reprojection_rmse_px, center_px, box_px, range, candidate, verification,
+time_ms per stage]]}.
 Objects that are not found in an image are absent from its estimates."
 )]
 pub struct PredictArgs {
@@ -79,6 +81,28 @@ pub struct PredictArgs {
     /// Write the poses as JSON; '-' for the standard output (then no summary is printed)
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    #[command(flatten)]
+    candidates: CandidatesArg,
+}
+
+/// `--candidates N`, shared by `bb8 predict` and `bb8 eval`.
+#[derive(Debug, Clone, Copy, clap::Args)]
+pub struct CandidatesArg {
+    /// Candidate locations per object, 1 to 8: 1 is the paper's rule (the largest segmented
+    /// component); with more, each of the largest components is posed and the candidate verifier of
+    /// the weights (bb8 fit-verifier) keeps the most probable. Default: 4 for a set with a
+    /// verifier, else 1
+    #[arg(long = "candidates", value_name = "N",
+          value_parser = clap::value_parser!(u16).range(1..=MAX_CANDIDATES as i64))]
+    n: Option<u16>,
+}
+
+impl CandidatesArg {
+    /// The count asked, or the set's recommendation.
+    pub fn for_set(&self, net: &Bb8) -> usize {
+        self.n
+            .map_or_else(|| net.recommended_candidates(), usize::from)
+    }
 }
 
 /// Parses `--camera fx,fy,cx,cy`: four finite numbers, focal lengths > 0.
@@ -295,6 +319,7 @@ fn predict_one(
     let view = ImageRgb8::new(img.as_raw(), w, h).map_err(|e| bad(e.to_string()))?;
     let opts = EstimateOptions {
         objects: args.objects.clone(),
+        candidates: args.candidates.for_set(net),
         ..EstimateOptions::default()
     };
     let t0 = Instant::now();

@@ -238,6 +238,7 @@ fn bb_pose(
             0
         },
         refine_kind: refine.unwrap_or_default(),
+        ..EstimateOptions::default()
     };
     let est = net
         .estimate(image, k, &opts)

@@ -201,3 +201,138 @@ fn eval_rejects_weights_for_other_objects_and_bad_files() {
     one_error_line(&o, 1);
     assert!(!csv.exists());
 }
+
+/// `bb8 synth` frames of all 8 LM-O objects (a BOP test split with the
+/// bundled models as models_eval), for the verifier tests.
+fn lmo_synth_split(name: &str, count: &str) -> PathBuf {
+    let ds = tmp(name);
+    let o = bb8(&[
+        "synth",
+        "--objects",
+        "1,5,6,8,9,10,11,12",
+        "--count",
+        count,
+        "--per-image",
+        "8",
+        "--split",
+        "test",
+        "--seed",
+        "11",
+        "--out",
+        ds.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let models = ds.join("models_eval");
+    std::fs::create_dir_all(&models).unwrap();
+    for e in std::fs::read_dir(repo().join("assets/lmo/models")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), models.join(e.file_name())).unwrap();
+    }
+    ds
+}
+
+#[test]
+fn fit_verifier_writes_a_set_that_eval_uses_with_several_candidates() {
+    let ds = lmo_synth_split("verifier-ds", "4");
+    let dir = tmp("verifier");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (w_out, plain) = (dir.join("v.safetensors"), dir.join("plain.safetensors"));
+    // A set without a verifier (the shipped nets, its verifier dropped).
+    let shipped = repo().join("assets/weights/bb8-lmo.safetensors");
+    let net = bb8_candle::weights::WeightsFile::read(&shipped).unwrap();
+    let mut meta = net.meta.clone();
+    meta.verifier = None;
+    bb8_candle::weights::write_with_metadata(&std::fs::read(&shipped).unwrap(), &meta, &plain)
+        .unwrap();
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let o = bb8(&[
+        "fit-verifier",
+        "--dataset",
+        &s(&ds),
+        "--weights",
+        &s(&plain),
+        "--out",
+        &s(&w_out),
+    ]);
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("largest component"), "{stdout}");
+    let fitted = bb8_candle::weights::WeightsFile::read(&w_out).unwrap();
+    let v = fitted.meta.verifier.as_ref().unwrap();
+    assert_eq!(v.provenance["images"], 4, "{:?}", v.provenance);
+    assert_eq!(fitted.meta.version, bb8_candle::weights::FORMAT_VERSION);
+    // Same nets, byte for byte.
+    assert_eq!(fitted.tensors().len(), net.tensors().len());
+
+    // Several candidates without a verifier: one line, no CSV.
+    let csv = dir.join("r.csv");
+    let o = bb8(&[
+        "eval",
+        "--dataset",
+        &s(&ds),
+        "--weights",
+        &s(&plain),
+        "--out",
+        &s(&csv),
+        "--candidates",
+        "4",
+    ]);
+    assert!(one_error_line(&o, 1).contains("fit-verifier"));
+    assert!(!csv.exists());
+    // With the verifier, eval poses 4 candidates by default and times the check.
+    let o = bb8(&[
+        "eval",
+        "--dataset",
+        &s(&ds),
+        "--weights",
+        &s(&w_out),
+        "--out",
+        &s(&csv),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("verify ms"));
+    assert!(std::fs::read_to_string(&csv).unwrap().lines().count() > 1);
+
+    // Bad input: one line each, nothing written.
+    let missing_dir = dir.join("no/such/folder/v.safetensors");
+    for (args, code) in [
+        (vec!["--candidates", "1"], 2),
+        (vec!["--candidates", "9"], 2),
+    ] {
+        let mut a = vec![
+            "fit-verifier".to_string(),
+            "--dataset".into(),
+            s(&ds),
+            "--weights".into(),
+            s(&plain),
+            "--out".into(),
+            s(&dir.join("x.safetensors")),
+        ];
+        a.extend(args.iter().map(|x| x.to_string()));
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        one_error_line(&bb8(&a), code);
+    }
+    let o = bb8(&[
+        "fit-verifier",
+        "--dataset",
+        &s(&ds),
+        "--weights",
+        &s(&plain),
+        "--out",
+        &s(&missing_dir),
+    ]);
+    assert!(one_error_line(&o, 1).contains("does not exist"));
+    let o = bb8(&[
+        "fit-verifier",
+        "--dataset",
+        &s(&dir.join("nowhere")),
+        "--weights",
+        &s(&plain),
+        "--out",
+        &s(&dir.join("x.safetensors")),
+    ]);
+    one_error_line(&o, 1);
+    assert!(!dir.join("x.safetensors").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&ds);
+}

@@ -366,6 +366,75 @@ pub fn label_components(
     labels: &mut [u32],
     stack: &mut [u32],
 ) -> Result<Labelling, GeomError> {
+    let mut largest: Option<Component> = None;
+    let num_components = flood_components(mask, grid, connectivity, labels, stack, |c| {
+        if largest.is_none_or(|l| c.cell_count > l.cell_count) {
+            largest = Some(c);
+        }
+    })?;
+    Ok(Labelling {
+        num_components,
+        largest,
+    })
+}
+
+/// Labels the connected components of `mask` like [`label_components`] and
+/// writes the `ranked.len()` largest into `ranked`, most cells first
+/// (earliest label first on a tie); returns how many it wrote (fewer when
+/// the mask has fewer components). The candidates of a detector that looks
+/// past the largest component; `ranked[0]` is [`Labelling::largest`].
+///
+/// Errors: as [`label_components`].
+///
+/// # Example
+/// ```
+/// # use bb8_core::components::{largest_components, Connectivity, GridSize};
+/// let mask = [true, false, true, true,
+///             false, false, true, false];
+/// let (mut labels, mut stack) = ([0u32; 8], [0u32; 8]);
+/// let mut ranked = [None; 4];
+/// let n = largest_components(&mask, GridSize::new(4, 2), Connectivity::Four,
+///                            &mut labels, &mut stack, &mut ranked).unwrap();
+/// assert_eq!(n, 2);
+/// assert_eq!(ranked[0].unwrap().cell_count, 3);
+/// assert_eq!(ranked[1].unwrap().cell_count, 1);
+/// ```
+pub fn largest_components(
+    mask: &[bool],
+    grid: GridSize,
+    connectivity: Connectivity,
+    labels: &mut [u32],
+    stack: &mut [u32],
+    ranked: &mut [Option<Component>],
+) -> Result<usize, GeomError> {
+    ranked.fill(None);
+    let mut written = 0;
+    flood_components(mask, grid, connectivity, labels, stack, |c| {
+        // Insertion into the ranked list: after every entry at least as large.
+        let Some(at) = ranked
+            .iter()
+            .position(|r| r.is_none_or(|r| c.cell_count > r.cell_count))
+        else {
+            return;
+        };
+        ranked[at..].rotate_right(1);
+        ranked[at] = Some(c);
+        written = (written + 1).min(ranked.len());
+    })?;
+    Ok(written)
+}
+
+/// The flood fill under [`label_components`] and [`largest_components`]:
+/// labels every component of `mask` in raster order of its first cell and
+/// hands each to `on_component` once it is complete; returns the count.
+fn flood_components(
+    mask: &[bool],
+    grid: GridSize,
+    connectivity: Connectivity,
+    labels: &mut [u32],
+    stack: &mut [u32],
+    mut on_component: impl FnMut(Component),
+) -> Result<u32, GeomError> {
     let n = grid.cell_count()?;
     if mask.len() != n {
         return Err(GeomError::LengthMismatch {
@@ -387,7 +456,6 @@ pub fn label_components(
     let (w, h) = (grid.width, grid.height);
     let offsets = connectivity.offsets();
     let mut count: u32 = 0;
-    let mut largest: Option<Component> = None;
     for seed in 0..n {
         if !mask[seed] || labels[seed] != 0 {
             continue;
@@ -433,22 +501,14 @@ pub fn label_components(
                 }
             }
         }
-        if largest.is_none_or(|c| cells > c.cell_count) {
-            largest = Some(Component {
-                label: count,
-                cell_count: cells,
-                centroid_cells: Point2::new(
-                    sum_x as f64 / cells as f64,
-                    sum_y as f64 / cells as f64,
-                ),
-                box_cells: bx,
-            });
-        }
+        on_component(Component {
+            label: count,
+            cell_count: cells,
+            centroid_cells: Point2::new(sum_x as f64 / cells as f64, sum_y as f64 / cells as f64),
+            box_cells: bx,
+        });
     }
-    Ok(Labelling {
-        num_components: count,
-        largest,
-    })
+    Ok(count)
 }
 
 /// Writes the cells carrying `label` into `out` in raster order and returns
@@ -814,5 +874,80 @@ mod tests {
         );
         // 253 lattice points lie in a disc of radius 9 (Gauss circle count).
         assert_eq!(disc.cell_count, 253);
+    }
+
+    #[test]
+    fn ranked_components_are_largest_first_with_ties_in_label_order() {
+        let (m, g) = mask_from::<24>(&["##.#.#", "##....", "...##.", "#....."]);
+        let (l, _) = label(&m, g, Connectivity::Four);
+        let (mut labels, mut stack) = ([0u32; 24], [0u32; 24]);
+        let mut ranked = [None; 3];
+        let n = largest_components(
+            &m,
+            g,
+            Connectivity::Four,
+            &mut labels,
+            &mut stack,
+            &mut ranked,
+        )
+        .unwrap();
+        assert_eq!(n, 3);
+        let r = ranked.map(|c| c.map(|c| (c.label, c.cell_count)).unwrap());
+        // Labels in raster order: 1 (4 cells), 2 (1), 3 (1), 4 (2), 5 (1).
+        assert_eq!(r, [(1, 4), (4, 2), (2, 1)]);
+        assert_eq!(ranked[0], l.largest);
+        // More room than components: the rest stays empty.
+        let mut roomy = [None; 8];
+        let n = largest_components(
+            &m,
+            g,
+            Connectivity::Four,
+            &mut labels,
+            &mut stack,
+            &mut roomy,
+        )
+        .unwrap();
+        assert_eq!((n, l.num_components), (5, 5));
+        assert!(roomy[5..].iter().all(Option::is_none));
+        let sizes = roomy.map(|c| c.map_or(0, |c| c.cell_count));
+        assert_eq!(sizes, [4, 2, 1, 1, 1, 0, 0, 0]);
+        // No room, and an empty mask.
+        let none = largest_components(&m, g, Connectivity::Four, &mut labels, &mut stack, &mut [])
+            .unwrap();
+        assert_eq!(none, 0);
+        let empty = [false; 24];
+        let n = largest_components(
+            &empty,
+            g,
+            Connectivity::Four,
+            &mut labels,
+            &mut stack,
+            &mut ranked,
+        )
+        .unwrap();
+        assert_eq!(n, 0);
+        assert!(ranked.iter().all(Option::is_none));
+    }
+
+    proptest::proptest! {
+        /// The first ranked component is the largest, sizes never increase,
+        /// and every component's cells carry its label.
+        #[test]
+        fn ranked_components_agree_with_the_labelling(bits in proptest::collection::vec(proptest::bool::ANY, 48)) {
+            let g = GridSize::new(8, 6);
+            let (mut labels, mut stack) = ([0u32; 48], [0u32; 48]);
+            let l = label_components(&bits, g, Connectivity::Eight, &mut labels, &mut stack).unwrap();
+            let mut ranked = [None; 4];
+            let n = largest_components(&bits, g, Connectivity::Eight, &mut labels, &mut stack, &mut ranked).unwrap();
+            proptest::prop_assert_eq!(n, (l.num_components as usize).min(4));
+            proptest::prop_assert_eq!(ranked[0], l.largest);
+            for pair in ranked[..n].windows(2) {
+                proptest::prop_assert!(pair[0].unwrap().cell_count >= pair[1].unwrap().cell_count);
+            }
+            for c in ranked[..n].iter().flatten() {
+                let cells = labels.iter().filter(|&&x| x == c.label).count();
+                proptest::prop_assert_eq!(cells, c.cell_count);
+            }
+        }
     }
 }

@@ -40,7 +40,9 @@ pub mod window;
 
 pub use bbox::{project_corners, project_into, project_points, Bbox3, Box2, Corners2, Corners3};
 pub use camera::Intrinsics;
-pub use components::{label_components, threshold, Component, Connectivity, GridSize, Labelling};
+pub use components::{
+    label_components, largest_components, threshold, Component, Connectivity, GridSize, Labelling,
+};
 pub use epnp::{epnp, epnp_corners, EpnpConfig, PnpSolution};
 pub use error::GeomError;
 pub use mirror::{mirror_corners, mirror_pose, mirror_u, unmirror_corners, MirrorPlane};

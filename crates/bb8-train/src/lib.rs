@@ -14,4 +14,5 @@ pub mod meshes;
 pub mod optim;
 pub mod recipe;
 pub mod trainer;
+pub mod verifier;
 pub mod warm;

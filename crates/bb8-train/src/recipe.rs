@@ -188,6 +188,7 @@ pub fn meta_for(
         },
         thresholds: Thresholds::default(),
         provenance: json!({}),
+        verifier: None,
     }
 }
 

@@ -1,0 +1,294 @@
+//! Checking a candidate pose against the image: how the pipeline chooses
+//! between an object's candidate locations.
+//!
+//! The segmentation nets fire on more than the object on real, cluttered
+//! images (colour is much of what they key on), and the paper's rule, the
+//! largest component, then takes the wrong place. Every candidate still
+//! yields a full pose after the corner net and EPnP, and the object's mesh
+//! (shipped in the weights file for the refiner) says what the window should
+//! look like under that pose. Each candidate gets a few numbers
+//! ([`CandidateFeatures`]): how confident the segmentation was, how large its
+//! component ranked, how much of the window the rendered pose covers, how
+//! well the rendering's colours and shading correlate with the window's
+//! pixels, and how well one rigid box explains the predicted corners. A
+//! logistic model over them ([`Verifier`], fitted on synthetic frames by
+//! `bb8 fit-verifier` and stored in the weights file) gives the probability
+//! that the candidate is the object, and the most probable candidate is kept.
+
+use bb8_core::render::{render, RenderConfig, RenderTarget, VertexScratch};
+use bb8_core::{Intrinsics, ObjToCam};
+use serde::{Deserialize, Serialize};
+
+use crate::mesh::ObjectMesh;
+use crate::{Error, Result};
+
+/// Fewest rendered pixels over which an agreement is computed: below this
+/// the object is a few pixels of the window and a correlation means
+/// nothing.
+pub const MIN_AGREEMENT_PIXELS: usize = 16;
+
+/// Number of [`CandidateFeatures`] values.
+pub const FEATURE_COUNT: usize = 6;
+
+/// Names of the features in [`CandidateFeatures::to_array`] order, as the
+/// weights file's `bb8.verifier` lists them.
+pub const FEATURE_NAMES: [&str; FEATURE_COUNT] = [
+    "seg_score",
+    "rank",
+    "coverage",
+    "color_agreement",
+    "gray_agreement",
+    "reprojection_rmse_win_px",
+];
+
+/// What the verifier knows of one candidate.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct CandidateFeatures {
+    /// The segmentation's mean probability over the candidate's component (0–1).
+    pub seg_score: f64,
+    /// Rank of its coarse component by size (0: the largest).
+    pub rank: f64,
+    /// Fraction of the window the rendered pose covers (0–1).
+    pub coverage: f64,
+    /// Pearson correlation of rendering and window over the rendered
+    /// pixels, RGB pooled (−1–1; 0 when too little rendered).
+    pub color_agreement: f64,
+    /// The same on grey levels (shading and texture without chroma).
+    pub gray_agreement: f64,
+    /// RMSE of the predicted corners against the EPnP pose's projections
+    /// \[window px\]: how well one rigid box explains them.
+    pub reprojection_rmse_win_px: f64,
+}
+
+impl CandidateFeatures {
+    /// The values in [`FEATURE_NAMES`] order.
+    pub fn to_array(&self) -> [f64; FEATURE_COUNT] {
+        [
+            self.seg_score,
+            self.rank,
+            self.coverage,
+            self.color_agreement,
+            self.gray_agreement,
+            self.reprojection_rmse_win_px,
+        ]
+    }
+}
+
+/// A logistic model over [`CandidateFeatures`]: `P(object) = σ(bias + Σ wᵢ fᵢ)`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Verifier {
+    /// Feature names, [`FEATURE_NAMES`] (checked at load).
+    pub features: Vec<String>,
+    /// One weight per feature.
+    pub weights: Vec<f64>,
+    /// The intercept.
+    pub bias: f64,
+    /// How it was fitted (data, label rule, samples, accuracy).
+    #[serde(default)]
+    pub provenance: serde_json::Value,
+}
+
+impl Verifier {
+    /// Checks the feature list and that every coefficient is finite.
+    pub fn validate(&self) -> Result<()> {
+        let names: Vec<&str> = self.features.iter().map(String::as_str).collect();
+        if names != FEATURE_NAMES {
+            return Err(Error::input(format!(
+                "verifier features {names:?}; this build computes {FEATURE_NAMES:?}"
+            )));
+        }
+        if self.weights.len() != FEATURE_COUNT {
+            return Err(Error::input(format!(
+                "verifier has {} weights for {FEATURE_COUNT} features",
+                self.weights.len()
+            )));
+        }
+        if !(self.bias.is_finite() && self.weights.iter().all(|w| w.is_finite())) {
+            return Err(Error::input("verifier coefficients are not all finite"));
+        }
+        Ok(())
+    }
+
+    /// A verifier with these coefficients over [`FEATURE_NAMES`].
+    pub fn new(weights: [f64; FEATURE_COUNT], bias: f64, provenance: serde_json::Value) -> Self {
+        Self {
+            features: FEATURE_NAMES.iter().map(|s| (*s).to_string()).collect(),
+            weights: weights.to_vec(),
+            bias,
+            provenance,
+        }
+    }
+
+    /// The model's log-odds that the candidate is the object.
+    pub fn logit(&self, f: &CandidateFeatures) -> f64 {
+        self.bias
+            + self
+                .weights
+                .iter()
+                .zip(f.to_array())
+                .map(|(w, x)| w * x)
+                .sum::<f64>()
+    }
+
+    /// The probability (0–1) that the candidate is the object.
+    pub fn probability(&self, f: &CandidateFeatures) -> f64 {
+        1.0 / (1.0 + (-self.logit(f)).exp())
+    }
+}
+
+/// Reusable buffers of [`render_features`] (grown, never shrunk).
+#[derive(Debug, Default)]
+pub struct AgreementScratch {
+    mask: Vec<u8>,
+    depth_mm: Vec<f32>,
+    rgb: Vec<u8>,
+    vertices: Vec<VertexScratch>,
+}
+
+/// What the rendering of a pose says about a window.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RenderAgreement {
+    /// Pixels the rendering covers.
+    pub covered_px: usize,
+    /// Pearson correlation (−1–1) of rendering and window over the covered
+    /// pixels, the three channels pooled; `None` when fewer than
+    /// [`MIN_AGREEMENT_PIXELS`] are covered or a side is flat there.
+    pub color: Option<f32>,
+    /// The same on grey levels (the mean of the channels).
+    pub gray: Option<f32>,
+}
+
+/// Renders `mesh` at `pose` in colour through the window intrinsics `k_win`
+/// into a `size_px × size_px` window and compares it with the window's
+/// pixels `window_rgb` (`size_px² × 3`, RGB8, unmirrored). The correlation
+/// is invariant to the exposure's gain and offset; pooled over channels it
+/// rewards the object's own colours, on grey levels its shading. A mesh
+/// without vertex colours is rendered in the renderer's base colour.
+///
+/// Errors: a `window_rgb` of the wrong length, or what the renderer rejects
+/// (a bad mesh or intrinsics).
+pub fn render_features(
+    mesh: &ObjectMesh,
+    pose: &ObjToCam,
+    k_win: &Intrinsics,
+    window_rgb: &[u8],
+    size_px: usize,
+    scratch: &mut AgreementScratch,
+) -> Result<RenderAgreement> {
+    let n = size_px * size_px;
+    if window_rgb.len() != 3 * n {
+        return Err(Error::input(format!(
+            "window of {} bytes; {size_px}x{size_px} RGB needs {}",
+            window_rgb.len(),
+            3 * n
+        )));
+    }
+    let sc = scratch;
+    sc.mask.resize(n, 0);
+    sc.depth_mm.resize(n, 0.0);
+    sc.rgb.resize(3 * n, 0);
+    sc.vertices
+        .resize(mesh.positions_mm().len(), VertexScratch::default());
+    let mesh_ref = mesh.mesh_ref()?;
+    let mut t = RenderTarget::new(size_px, size_px)
+        .with_mask(&mut sc.mask)
+        .with_depth(&mut sc.depth_mm)
+        .with_rgb(&mut sc.rgb)
+        .with_vertex_scratch(&mut sc.vertices);
+    t.clear([0, 0, 0]);
+    render(&mesh_ref, pose, k_win, &mut t, &RenderConfig::default())?;
+    let covered = || sc.mask.iter().enumerate().filter(|(_, &m)| m > 0);
+    let color = pearson(
+        covered().flat_map(|(i, _)| (3 * i..3 * i + 3).map(|j| (sc.rgb[j], window_rgb[j]))),
+        3 * MIN_AGREEMENT_PIXELS,
+    );
+    let gray = |b: &[u8], i: usize| {
+        let sum = u16::from(b[3 * i]) + u16::from(b[3 * i + 1]) + u16::from(b[3 * i + 2]);
+        // At most 255 after the division by 3.
+        (sum / 3) as u8
+    };
+    let gray = pearson(
+        covered().map(|(i, _)| (gray(&sc.rgb, i), gray(window_rgb, i))),
+        MIN_AGREEMENT_PIXELS,
+    );
+    Ok(RenderAgreement {
+        covered_px: covered().count(),
+        color,
+        gray,
+    })
+}
+
+/// Pearson correlation of the pairs `(x, y)`; `None` for fewer than
+/// `min_pairs` pairs or a side without variance.
+fn pearson(pairs: impl Iterator<Item = (u8, u8)>, min_pairs: usize) -> Option<f32> {
+    let (mut n, mut sx, mut sy, mut sxx, mut syy, mut sxy) = (0usize, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for (x, y) in pairs {
+        let (x, y) = (f64::from(x), f64::from(y));
+        n += 1;
+        sx += x;
+        sy += y;
+        sxx += x * x;
+        syy += y * y;
+        sxy += x * y;
+    }
+    if n < min_pairs.max(2) {
+        return None;
+    }
+    let nf = n as f64;
+    let var_x = sxx - sx * sx / nf;
+    let var_y = syy - sy * sy / nf;
+    let cov = sxy - sx * sy / nf;
+    // Integer-valued samples: a variance under one grey level squared over
+    // all pairs is a flat side, not rounding.
+    if var_x < 1.0 || var_y < 1.0 {
+        return None;
+    }
+    Some((cov / (var_x * var_y).sqrt()).clamp(-1.0, 1.0) as f32)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    #[test]
+    fn pearson_of_exact_linear_relations_and_flat_sides() {
+        let up: Vec<(u8, u8)> = (0..50u8).map(|x| (x, 2 * x + 10)).collect();
+        assert!((pearson(up.iter().copied(), 10).unwrap() - 1.0).abs() < 1e-6);
+        let down: Vec<(u8, u8)> = (0..50u8).map(|x| (x, 200 - 3 * x)).collect();
+        assert!((pearson(down.iter().copied(), 10).unwrap() + 1.0).abs() < 1e-6);
+        let flat: Vec<(u8, u8)> = (0..50u8).map(|x| (x, 7)).collect();
+        assert_eq!(pearson(flat.iter().copied(), 10), None);
+        assert_eq!(pearson(up.iter().copied().take(5), 10), None);
+        // Independent coordinates of a grid: zero.
+        let grid: Vec<(u8, u8)> = (0..100u8).map(|i| (i % 10 * 20, i / 10 * 20)).collect();
+        assert!(pearson(grid.iter().copied(), 10).unwrap().abs() < 1e-6);
+    }
+
+    #[test]
+    fn verifier_checks_its_features_and_scores_monotonically() {
+        let v = Verifier::new(
+            [2.0, -1.0, 0.0, 0.0, 0.0, 0.0],
+            -1.0,
+            serde_json::Value::Null,
+        );
+        v.validate().unwrap();
+        let f = |seg_score, rank| CandidateFeatures {
+            seg_score,
+            rank,
+            ..CandidateFeatures::default()
+        };
+        assert!((v.probability(&f(0.5, 0.0)) - 0.5).abs() < 1e-12);
+        assert!(v.probability(&f(0.9, 0.0)) > v.probability(&f(0.6, 0.0)));
+        assert!(v.probability(&f(0.9, 0.0)) > v.probability(&f(0.9, 1.0)));
+        let mut bad = v.clone();
+        bad.features[0] = "area".into();
+        assert!(bad.validate().is_err());
+        let mut short = v.clone();
+        short.weights.pop();
+        assert!(short.validate().is_err());
+        let mut nan = v;
+        nan.bias = f64::NAN;
+        assert!(nan.validate().is_err());
+    }
+}
