@@ -223,10 +223,25 @@ pub fn square_center(o: usize, n: usize) -> (usize, usize) {
 /// A grey 640×480 frame with object `o`'s colour code in its square, for
 /// each of the `n` objects of a planted set.
 pub fn frame(n: usize) -> Vec<u8> {
+    let squares: Vec<(usize, (usize, usize))> = (0..n).map(|o| (o, square_center(o, n))).collect();
+    paint(&squares)
+}
+
+/// A grey 640×480 frame with `copies` squares of the first object's colour
+/// code (at the places of a `copies`-object frame): one segmented component
+/// per copy, the candidates of one object.
+pub fn frame_copies(copies: usize) -> Vec<u8> {
+    let squares: Vec<(usize, (usize, usize))> =
+        (0..copies).map(|j| (0, square_center(j, copies))).collect();
+    paint(&squares)
+}
+
+/// The grey frame with a square of object `o`'s colour code centred at each
+/// `(o, (x, y))` of `squares`.
+fn paint(squares: &[(usize, (usize, usize))]) -> Vec<u8> {
     let (w, h) = FRAME_WH;
     let mut rgb = vec![BACKGROUND; w * h * 3];
-    for o in 0..n {
-        let (cx, cy) = square_center(o, n);
+    for &(o, (cx, cy)) in squares {
         let col = [0, 1, 2].map(|c| if (o >> c) & 1 == 1 { 255u8 } else { 0 });
         for y in cy - SQUARE_PX / 2..cy + SQUARE_PX / 2 {
             for x in cx - SQUARE_PX / 2..cx + SQUARE_PX / 2 {

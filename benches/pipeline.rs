@@ -17,20 +17,25 @@
 //!   (render its 2825-triangle mesh at a pose, mask or colour refiner, corner
 //!   update, EPnP), as `Bb8::refine` runs it;
 //! - `pipeline/lmo8_640x480`: the 8 LM-O objects of one frame (8-object heads,
-//!   range classifiers for the eggbox and the glue), without refinement.
+//!   range classifiers for the eggbox and the glue), without refinement;
+//! - `pipeline/single_object_4_candidates_640x480`: the ape set with a
+//!   candidate verifier on a frame of 4 ape squares, 4 candidates: 4 fine
+//!   stages, windows and EPnP solves, 4 renders for the verifier features.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod bench_weights;
 
 use std::hint::black_box;
 
+use bb8_candle::verify::{Verifier, FEATURE_COUNT};
+use bb8_candle::weights::write_with_metadata;
 use bb8_candle::{Bb8, EstimateOptions, ImageRgb8, RefineKind};
 use bb8_core::nalgebra::Point2;
 use bb8_core::nalgebra::{Rotation3, Vector3};
 use bb8_core::resample::{resample_rgb8, ResampleSpec};
 use bb8_core::window::{window_for_box, Window};
 use bb8_core::{project_points, Bbox3, Box2, ObjToCam};
-use bench_weights::{frame, lmo_k, write_set, FRAME_WH, LMO_IDS};
+use bench_weights::{frame, frame_copies, lmo_k, write_set, FRAME_WH, LMO_IDS};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 
 /// Runs for the per-stage medians printed before each bench.
@@ -176,6 +181,25 @@ fn bench_pipeline(c: &mut Criterion) {
             )
         })
     });
+
+    // The ape set with a verifier (its coefficients do not change the work).
+    let mut vmeta = ape.meta().clone();
+    vmeta.verifier = Some(Verifier::new([1.0; FEATURE_COUNT], 0.0, Default::default()));
+    let vpath = path.with_file_name("pipeline_ape_verifier.safetensors");
+    write_with_metadata(&std::fs::read(&path).unwrap(), &vmeta, &vpath).unwrap();
+    let ape_v = Bb8::from_file(&vpath).unwrap();
+    let rgb4 = frame_copies(4);
+    let img4 = ImageRgb8::new(&rgb4, w, h).unwrap();
+    let four = EstimateOptions {
+        candidates: 4,
+        ..EstimateOptions::default()
+    };
+    let cands = ape_v.candidate_poses(&img4, &k, &four).unwrap();
+    assert_eq!(cands.len(), 4, "the frame must give 4 posed candidates");
+    g.bench_function(
+        BenchmarkId::new("single_object_4_candidates_640x480", &t),
+        |b| b.iter(|| black_box(ape_v.estimate(&img4, &k, &four).unwrap())),
+    );
     g.finish();
 }
 

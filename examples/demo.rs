@@ -10,6 +10,9 @@
 //! `bb8 predict --json`, plus the errors against the ground truth), and
 //! prints the per-stage times and, per object, the rotation and translation
 //! error against the bundled ground truth (up to the object's symmetries).
+//! With a set that has a candidate verifier (the shipped one does) each object
+//! is looked for at its [`bb8_candle::pipeline::RECOMMENDED_CANDIDATES`] largest
+//! segmented components (`cand`: the one kept, 0 = the largest).
 //! Exit code 0 on success, 1 with one `error: …` line otherwise.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -155,7 +158,7 @@ fn run(o: &Options) -> Result<(), String> {
                 t.coarse_s * 1e3
             );
         }
-        println!("  obj  name          fine ms  class ms  corners ms  pnp ms   score  rmse px   R err deg  t err mm");
+        println!("  obj  name          fine ms  class ms  corners ms  pnp ms  verify ms  cand   score  rmse px   R err deg  t err mm");
         let mut recs = Vec::new();
         for e in &estimates {
             let name = net
@@ -168,13 +171,15 @@ fn run(o: &Options) -> Result<(), String> {
             let err = gt.map(|g| pose_error(&e.pose, &g.pose(), set.models.get(&e.obj_id)));
             let t = e.timings;
             println!(
-                "  {:>3}  {:<12} {:>8.2} {:>9.2} {:>11.2} {:>7.2} {:>7.3} {:>8.2}   {}",
+                "  {:>3}  {:<12} {:>8.2} {:>9.2} {:>11.2} {:>7.2} {:>10.2} {:>5} {:>7.3} {:>8.2}   {}",
                 e.obj_id,
                 name,
                 t.fine_s * 1e3,
                 t.classifier_s * 1e3,
                 t.corners_s * 1e3,
                 t.pnp_s * 1e3,
+                t.verify_s * 1e3,
+                e.candidate,
                 e.score,
                 e.reprojection_rmse_px,
                 match err {

@@ -199,7 +199,7 @@ mod tests {
         assert_eq!(e, Some(ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand));
         assert_eq!(
             missing_command_message(),
-            "no command given (commands: eval, predict, score, synth, table1, train); try 'bb8 --help'"
+            "no command given (commands: eval, fit-verifier, predict, score, synth, table1, train); try 'bb8 --help'"
         );
     }
 
