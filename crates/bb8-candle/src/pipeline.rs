@@ -159,12 +159,16 @@ pub struct EstimateOptions {
     pub refine_kind: RefineKind,
     /// Candidate locations tried per object (1 to [`MAX_CANDIDATES`];
     /// default 1). With 1, the paper's rule: the largest coarse component.
-    /// With more, the largest components each go through the fine net,
-    /// the window, the corner net and EPnP, and the pose whose colour
-    /// rendering agrees best with the image is kept
-    /// ([`crate::verify::color_agreement`]; needs the objects' meshes in the
-    /// weights file). Ignored with `known_boxes`.
+    /// With more, the largest components each go through the fine net, the
+    /// window, the corner net and EPnP, and the set's candidate verifier
+    /// ([`crate::verify::Verifier`]; `bb8 fit-verifier`, and the objects'
+    /// meshes) keeps the most probable. Ignored with `known_boxes`.
     pub candidates: usize,
+    /// With several candidates: one place, one object. Objects are given
+    /// their candidates most probable first over all objects, and a
+    /// candidate at the place of another object's (each centre inside the
+    /// other's box) is passed over. Default true.
+    pub exclusive_places: bool,
 }
 
 impl Default for EstimateOptions {
@@ -175,6 +179,7 @@ impl Default for EstimateOptions {
             refine_iterations: 0,
             refine_kind: RefineKind::default(),
             candidates: 1,
+            exclusive_places: true,
         }
     }
 }
@@ -339,7 +344,7 @@ impl Bb8 {
         };
         let (shared, by_object) =
             self.solve_candidates(image, k, &wanted, opts, verifier.is_some())?;
-        let mut out = Vec::new();
+        let mut pools: Vec<(Vec<Solved>, StageTimings)> = Vec::new();
         for (_, mut mine) in by_object {
             // Every candidate's per-object stages count, found or not.
             let mut t = StageTimings {
@@ -360,7 +365,16 @@ impl Bb8 {
                     s.verification = s.features.as_ref().map(|f| v.probability(f));
                 }
             }
-            let Some(mut best) = pick_candidate(mine) else {
+            pools.push((mine, t));
+        }
+        let picks = if verifier.is_some() && opts.exclusive_places {
+            assign_places(&pools)
+        } else {
+            pools.iter().map(|(mine, _)| pick_candidate(mine)).collect()
+        };
+        let mut out = Vec::new();
+        for ((mine, t), pick) in pools.into_iter().zip(picks) {
+            let Some(mut best) = pick.and_then(|c| mine.into_iter().nth(c)) else {
                 continue;
             };
             best.p.t = t;
@@ -1085,20 +1099,71 @@ pub struct CandidatePose {
 }
 
 /// The candidate to keep among one object's solved candidates (all with a
-/// pose): the most probable by the verifier, a candidate without a
-/// probability ranking below every candidate with one; on a tie, the larger
-/// component.
-fn pick_candidate(candidates: Vec<Solved>) -> Option<Solved> {
-    let key = |s: &Solved| s.verification.unwrap_or(f64::NEG_INFINITY);
-    candidates.into_iter().reduce(|best, c| {
-        let better =
-            key(&c) > key(&best) || (key(&c) == key(&best) && c.p.loc.rank < best.p.loc.rank);
-        if better {
+/// pose), as an index: the most probable by the verifier, a candidate
+/// without a probability ranking below every candidate with one; on a tie,
+/// the larger component.
+fn pick_candidate(candidates: &[Solved]) -> Option<usize> {
+    (0..candidates.len()).reduce(|best, c| {
+        if preferred(&candidates[c], &candidates[best]) {
             c
         } else {
             best
         }
     })
+}
+
+/// Whether candidate `a` comes before `b`: more probable, or as probable
+/// (or neither scored) and from a larger component.
+fn preferred(a: &Solved, b: &Solved) -> bool {
+    let key = |s: &Solved| s.verification.unwrap_or(f64::NEG_INFINITY);
+    key(a) > key(b) || (key(a) == key(b) && a.p.loc.rank < b.p.loc.rank)
+}
+
+/// One place, one object: each object's candidate (an index into its pool,
+/// or none), chosen over all objects at once. The most probable candidate
+/// of any object is taken first; a later one is passed over when it and an
+/// already chosen candidate of another object each have their centre inside
+/// the other's segmented box (the same place in the image), so an object
+/// whose best candidate sits on an object found more surely takes its next
+/// one, or none.
+fn assign_places(pools: &[(Vec<Solved>, StageTimings)]) -> Vec<Option<usize>> {
+    let mut order: Vec<(usize, usize)> = pools
+        .iter()
+        .enumerate()
+        .flat_map(|(o, (mine, _))| (0..mine.len()).map(move |c| (o, c)))
+        .collect();
+    order.sort_by(|&(oa, ca), &(ob, cb)| {
+        let (a, b) = (&pools[oa].0[ca], &pools[ob].0[cb]);
+        if preferred(a, b) {
+            core::cmp::Ordering::Less
+        } else if preferred(b, a) {
+            core::cmp::Ordering::Greater
+        } else {
+            (oa, ca).cmp(&(ob, cb))
+        }
+    });
+    let mut picks: Vec<Option<usize>> = vec![None; pools.len()];
+    let mut taken: Vec<&Located> = Vec::new();
+    for (o, c) in order {
+        if picks[o].is_some() {
+            continue;
+        }
+        let loc = &pools[o].0[c].p.loc;
+        if taken.iter().any(|t| same_place(loc, t)) {
+            continue;
+        }
+        picks[o] = Some(c);
+        taken.push(loc);
+    }
+    picks
+}
+
+/// Two locations whose centres each lie inside the other's box.
+fn same_place(a: &Located, b: &Located) -> bool {
+    let inside = |p: &Point2<f64>, bx: &Box2| {
+        (bx.u_min..=bx.u_max).contains(&p.x) && (bx.v_min..=bx.v_max).contains(&p.y)
+    };
+    inside(&a.center_px, &b.box_px) && inside(&b.center_px, &a.box_px)
 }
 
 /// A found object: its 2D centre, box, detection score, and the time its
@@ -1137,5 +1202,87 @@ mod tests {
             c.y = 200.0;
         }
         assert!(!corners_collapsed(&flat, 5.0));
+    }
+
+    /// A posed candidate of object `i` centred at (u, v) with a square box
+    /// of side `side` px, component rank `rank` and verifier probability `p`.
+    #[allow(clippy::unwrap_used)]
+    fn candidate(i: usize, (u, v): (f64, f64), side: f64, rank: usize, p: f64) -> Solved {
+        let center_px = Point2::new(u, v);
+        let h = side / 2.0;
+        Solved {
+            p: Prepared {
+                i,
+                loc: Located {
+                    center_px,
+                    box_px: Box2 {
+                        u_min: u - h,
+                        v_min: v - h,
+                        u_max: u + h,
+                        v_max: v + h,
+                    },
+                    score: 0.5,
+                    fine_s: 0.0,
+                    rank,
+                },
+                window: Window::centered(&center_px, side, 8).unwrap(),
+                range: None,
+                mirrored: false,
+                win_rgb: Vec::new(),
+                image_wh: (640, 480),
+                t: StageTimings::default(),
+            },
+            pose: None,
+            features: None,
+            verification: Some(p),
+        }
+    }
+
+    #[test]
+    fn the_surer_object_keeps_a_shared_place_and_the_other_moves_on() {
+        let pools = vec![
+            // Object 0: its best candidate is at (100, 100).
+            (
+                vec![
+                    candidate(0, (100.0, 100.0), 60.0, 0, 0.6),
+                    candidate(0, (400.0, 300.0), 60.0, 1, 0.4),
+                ],
+                StageTimings::default(),
+            ),
+            // Object 1: surer of the same place, so object 0 takes (400, 300).
+            (
+                vec![candidate(1, (105.0, 95.0), 50.0, 0, 0.9)],
+                StageTimings::default(),
+            ),
+            // Object 2: only candidate at object 1's place: none.
+            (
+                vec![candidate(2, (98.0, 102.0), 40.0, 0, 0.3)],
+                StageTimings::default(),
+            ),
+            // Object 3: nearby but not the same place (its centre is outside
+            // the others' boxes): kept.
+            (
+                vec![candidate(3, (160.0, 100.0), 40.0, 0, 0.2)],
+                StageTimings::default(),
+            ),
+        ];
+        assert_eq!(assign_places(&pools), [Some(1), Some(0), None, Some(0)]);
+        let alone: Vec<Option<usize>> = pools.iter().map(|(m, _)| pick_candidate(m)).collect();
+        assert_eq!(alone, [Some(0), Some(0), Some(0), Some(0)]);
+    }
+
+    #[test]
+    fn ties_go_to_the_larger_component() {
+        let mine = vec![
+            candidate(0, (10.0, 10.0), 8.0, 1, 0.5),
+            candidate(0, (50.0, 50.0), 8.0, 0, 0.5),
+        ];
+        assert_eq!(pick_candidate(&mine), Some(1));
+        let mut unscored = mine;
+        for s in &mut unscored {
+            s.verification = None;
+        }
+        assert_eq!(pick_candidate(&unscored), Some(1));
+        assert_eq!(pick_candidate(&[]), None);
     }
 }

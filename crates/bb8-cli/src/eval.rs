@@ -115,7 +115,7 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<(), CliError> {
         &per_image,
         &wanted_overlays,
         args.known_boxes,
-        args.candidates.for_set(&net),
+        &args.candidates,
     )?;
     let (estimates, times) = (run.estimates, run.times);
     bb8_data::write_results(&args.out, &estimates)?;
@@ -292,7 +292,7 @@ fn estimate_all(
     per_image: &BTreeMap<(u32, u32), Vec<u32>>,
     overlays: &BTreeSet<(u32, u32)>,
     known_boxes: bool,
-    candidates: usize,
+    candidates: &crate::predict::CandidatesArg,
 ) -> Result<RunOutput, CliError> {
     let overlay_objects = overlay::objects_of(net)?;
     let mut drawn = BTreeMap::new();
@@ -309,12 +309,14 @@ fn estimate_all(
         let t0 = Instant::now();
         let image = ImageRgb8::new(img.as_raw(), w, h)
             .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?;
-        let opts = EstimateOptions {
-            objects: Some(objs.clone()),
-            known_boxes: known_boxes.then(|| visible_boxes(scene, im_id, objs)),
-            candidates,
-            ..EstimateOptions::default()
-        };
+        let opts = candidates.apply(
+            net,
+            EstimateOptions {
+                objects: Some(objs.clone()),
+                known_boxes: known_boxes.then(|| visible_boxes(scene, im_id, objs)),
+                ..EstimateOptions::default()
+            },
+        );
         let est = net
             .estimate(&image, &k, &opts)
             .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?;

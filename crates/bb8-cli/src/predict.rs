@@ -95,13 +95,23 @@ pub struct CandidatesArg {
     #[arg(long = "candidates", value_name = "N",
           value_parser = clap::value_parser!(u16).range(1..=MAX_CANDIDATES as i64))]
     n: Option<u16>,
+    /// With several candidates, let two objects' estimates sit at the same place (by default the
+    /// more probable one keeps it and the other takes its next candidate)
+    #[arg(long)]
+    shared_places: bool,
 }
 
 impl CandidatesArg {
-    /// The count asked, or the set's recommendation.
-    pub fn for_set(&self, net: &Bb8) -> usize {
-        self.n
-            .map_or_else(|| net.recommended_candidates(), usize::from)
+    /// `base` with the candidate count asked (or the set's recommendation)
+    /// and the place rule.
+    pub fn apply(&self, net: &Bb8, base: EstimateOptions) -> EstimateOptions {
+        EstimateOptions {
+            candidates: self
+                .n
+                .map_or_else(|| net.recommended_candidates(), usize::from),
+            exclusive_places: !self.shared_places,
+            ..base
+        }
     }
 }
 
@@ -317,11 +327,13 @@ fn predict_one(
         .to_rgb8();
     let (w, h) = (img.width() as usize, img.height() as usize);
     let view = ImageRgb8::new(img.as_raw(), w, h).map_err(|e| bad(e.to_string()))?;
-    let opts = EstimateOptions {
-        objects: args.objects.clone(),
-        candidates: args.candidates.for_set(net),
-        ..EstimateOptions::default()
-    };
+    let opts = args.candidates.apply(
+        net,
+        EstimateOptions {
+            objects: args.objects.clone(),
+            ..EstimateOptions::default()
+        },
+    );
     let t0 = Instant::now();
     let estimates = net
         .estimate(&view, &args.camera, &opts)
