@@ -39,6 +39,10 @@ const CASES: &[Case] = &[
     case(1,  3, 300, 203, 13, 3, 1, 2, 1, 1), // the coarse net's first layer, odd sizes
     case(2,  3, 130,  75, 16, 3, 1, 1, 1, 1), // the fine net's, batch 2
     case(1,  7,  40,  33,  9, 3, 2, 1, 2, 1), // dilation 2 at the limit (63)
+    // The corner net's 64 → 128 layer (K = 576, 128 output channels: the GEMM path) on
+    // 16-pixel rows and on 8x8 maps in a batch.
+    case(1, 64,  16,  17, 128, 3, 1, 1, 1, 1),
+    case(2, 64,   8,   8, 128, 3, 1, 1, 1, 1),
 ];
 
 fn inputs(c: &Case, seed: u64, dtype: DType) -> (Tensor, Tensor) {
