@@ -85,7 +85,7 @@ pub struct EstimateRecord {
     #[serde(default)]
     pub candidate: usize,
     /// The candidate verifier's probability that this is the object (0–1),
-    /// when several candidates were compared.
+    /// when several candidate locations were asked.
     #[serde(default)]
     pub verification: Option<f32>,
     /// Per-stage times \[ms\].

@@ -135,8 +135,9 @@ pub struct Estimate {
     /// (k+1)-th largest.
     pub candidate: usize,
     /// The candidate verifier's probability (0–1) that this candidate is
-    /// the object ([`crate::verify::Verifier`]), when several candidates
-    /// were compared; `None` otherwise.
+    /// the object ([`crate::verify::Verifier`]), when several candidate
+    /// locations were asked ([`EstimateOptions::candidates`] > 1, even if
+    /// the segmentation gave only one); `None` otherwise.
     pub verification: Option<f32>,
     /// Per-stage times for this object (shared stages counted in full; with
     /// several candidates, every candidate's per-object stages summed).
@@ -311,9 +312,7 @@ impl Bb8 {
         k: &Intrinsics,
         opts: &EstimateOptions,
     ) -> Result<Vec<Estimate>> {
-        k.validate()?;
-        ImageRgb8::new(image.data, image.width, image.height)?;
-        let wanted = self.wanted(opts)?;
+        let wanted = self.checked_request(image, k, opts)?;
         if opts.refine_iterations > MAX_REFINE_ITERATIONS {
             return Err(Error::input(format!(
                 "{} refinement iterations asked; at most {MAX_REFINE_ITERATIONS}",
@@ -324,12 +323,6 @@ impl Bb8 {
             for &i in &wanted {
                 self.refine_ctx(self.objects[i].info.obj_id, opts.refine_kind)?;
             }
-        }
-        if !(1..=MAX_CANDIDATES).contains(&opts.candidates) {
-            return Err(Error::input(format!(
-                "{} candidate locations asked; 1 to {MAX_CANDIDATES}",
-                opts.candidates
-            )));
         }
         let compare = opts.candidates > 1 && opts.known_boxes.is_none();
         let verifier = match (&self.meta.verifier, compare) {
@@ -402,15 +395,7 @@ impl Bb8 {
         k: &Intrinsics,
         opts: &EstimateOptions,
     ) -> Result<Vec<CandidatePose>> {
-        k.validate()?;
-        ImageRgb8::new(image.data, image.width, image.height)?;
-        let wanted = self.wanted(opts)?;
-        if !(1..=MAX_CANDIDATES).contains(&opts.candidates) {
-            return Err(Error::input(format!(
-                "{} candidate locations asked; 1 to {MAX_CANDIDATES}",
-                opts.candidates
-            )));
-        }
+        let wanted = self.checked_request(image, k, opts)?;
         let (_, by_object) = self.solve_candidates(image, k, &wanted, opts, true)?;
         let mut out = Vec::new();
         for (_, mine) in by_object {
@@ -484,6 +469,25 @@ impl Bb8 {
             by_object.entry(s.p.i).or_default().push(s);
         }
         Ok((shared, by_object))
+    }
+
+    /// Checks the intrinsics, the image and the candidate count of a call and
+    /// returns the indices of the objects it asks for.
+    fn checked_request(
+        &self,
+        image: &ImageRgb8<'_>,
+        k: &Intrinsics,
+        opts: &EstimateOptions,
+    ) -> Result<Vec<usize>> {
+        k.validate()?;
+        ImageRgb8::new(image.data, image.width, image.height)?;
+        if !(1..=MAX_CANDIDATES).contains(&opts.candidates) {
+            return Err(Error::input(format!(
+                "{} candidate locations asked; 1 to {MAX_CANDIDATES}",
+                opts.candidates
+            )));
+        }
+        self.wanted(opts)
     }
 
     /// Indices of the objects `opts` asks for (all by default), or an error

@@ -91,16 +91,7 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<(), CliError> {
     let ds = BopDataset::open(&args.dataset, &args.split)?;
     let targets = ds.targets()?;
     let known: BTreeSet<u32> = net.object_ids().into_iter().collect();
-    // Target objects per image, restricted to the objects the weights know.
-    let mut per_image: BTreeMap<(u32, u32), Vec<u32>> = BTreeMap::new();
-    for t in &targets {
-        if known.contains(&t.obj_id) {
-            per_image
-                .entry((t.scene_id, t.im_id))
-                .or_default()
-                .push(t.obj_id);
-        }
-    }
+    let per_image = targets_per_image(&targets, &known);
     if per_image.is_empty() {
         let wanted: BTreeSet<u32> = targets.iter().map(|t| t.obj_id).collect();
         return Err(CliError::input(format!(
@@ -254,6 +245,22 @@ pub(crate) fn visible_boxes(scene: &Scene, im_id: u32, objs: &[u32]) -> BTreeMap
         }
     }
     best.into_iter().map(|(id, (_, b))| (id, b)).collect()
+}
+
+/// The target objects of each image `(scene_id, im_id)` of `targets`, only
+/// those in `known` (the objects of a weights set).
+pub(crate) fn targets_per_image(
+    targets: &[bb8_data::bop::Target],
+    known: &BTreeSet<u32>,
+) -> BTreeMap<(u32, u32), Vec<u32>> {
+    let mut per_image: BTreeMap<(u32, u32), Vec<u32>> = BTreeMap::new();
+    for t in targets.iter().filter(|t| known.contains(&t.obj_id)) {
+        per_image
+            .entry((t.scene_id, t.im_id))
+            .or_default()
+            .push(t.obj_id);
+    }
+    per_image
 }
 
 /// Image `im_id` of `scene` (RGB8), its intrinsics and its path, or an error

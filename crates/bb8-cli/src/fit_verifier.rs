@@ -12,7 +12,7 @@
 //! The frames must be synthetic (`bb8 synth` with a seed no training run
 //! used): the real images one evaluates on must never be fitted on.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -26,7 +26,7 @@ use bb8_train::verifier::{fit_logistic, FitConfig, Sample};
 use clap::Args;
 
 use crate::error::CliError;
-use crate::eval::{load_frame, visible_boxes};
+use crate::eval::{load_frame, targets_per_image, visible_boxes};
 use crate::score;
 
 /// Options of `bb8 fit-verifier`.
@@ -79,16 +79,8 @@ pub fn run(args: &FitVerifierArgs, out: &mut dyn Write) -> Result<(), CliError> 
     let net = Bb8::from_bytes(&src)
         .map_err(|e| CliError::input(format!("{}: {e}", args.weights.display())))?;
     let ds = BopDataset::open(&args.dataset, &args.split)?;
-    let known = net.object_ids();
-    let mut per_image: BTreeMap<(u32, u32), Vec<u32>> = BTreeMap::new();
-    for t in ds.targets()? {
-        if known.contains(&t.obj_id) {
-            per_image
-                .entry((t.scene_id, t.im_id))
-                .or_default()
-                .push(t.obj_id);
-        }
-    }
+    let known: BTreeSet<u32> = net.object_ids().into_iter().collect();
+    let per_image = targets_per_image(&ds.targets()?, &known);
     if per_image.is_empty() {
         return Err(CliError::input(format!(
             "{}: no target of the objects {known:?} in the split: nothing to fit on",
