@@ -329,6 +329,12 @@ fn main() {
         &tensors,
         &with("bb8.verifier", &verifier_json(&unknown_feature)),
     );
+    // A verifier in a file without meshes (its features render the poses).
+    write_raw(
+        &dir.join("verifier_without_mesh.safetensors"),
+        &tensors,
+        &with("bb8.verifier", &verifier_json(&verifier)),
+    );
 
     let dev = Device::Cpu;
     let mut missing = tensors.clone();

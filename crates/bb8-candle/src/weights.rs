@@ -648,6 +648,22 @@ impl WeightsFile {
             m.check_inside(*id, &bbox, obj.diameter_mm)?;
             meshes.insert(*id, m);
         }
+        // The verifier's features render each candidate's pose.
+        if meta.verifier.is_some() {
+            if let Some(o) = meta
+                .objects
+                .iter()
+                .find(|o| !meshes.contains_key(&o.obj_id))
+            {
+                return Err(Error::metadata(
+                    keys::VERIFIER,
+                    format!(
+                        "a candidate verifier needs every object's mesh; object {} has none",
+                        o.obj_id
+                    ),
+                ));
+            }
+        }
         Ok(Self {
             meta,
             tensors,

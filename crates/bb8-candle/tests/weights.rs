@@ -89,6 +89,11 @@ fn every_bad_file_gives_its_own_error() {
             "verifier",
         ),
         (
+            "verifier_without_mesh.safetensors",
+            |e| matches!(e, Error::BadMetadata { key, what } if key == "bb8.verifier" && what.contains("object 7 has none")),
+            "verifier without mesh",
+        ),
+        (
             "missing_tensor.safetensors",
             |e| matches!(e, Error::MissingTensor { name } if name == "corners.fc.1.bias"),
             "missing tensor",
