@@ -459,11 +459,12 @@ impl Bb8 {
         })?;
         let rows = self.corner_rows(&mut prepared)?;
         let mut by_object: BTreeMap<usize, Vec<Solved>> = BTreeMap::new();
+        let mut scratch = AgreementScratch::default();
         for (p, row) in prepared.into_iter().zip(&rows) {
             let mut s = self.solve(k, p, row)?;
             if features && s.pose.is_some() {
                 let t0 = Instant::now();
-                s.features = Some(self.features(image, k, &mut s)?);
+                s.features = Some(self.features(image, k, &mut s, &mut scratch)?);
                 s.p.t.verify_s = t0.elapsed().as_secs_f64();
             }
             by_object.entry(s.p.i).or_default().push(s);
@@ -560,8 +561,9 @@ impl Bb8 {
         let n = coarse_probs.len();
         let mut mask = vec![false; n];
         threshold(coarse_probs, grid, f64::from(th.tau_coarse), &mut mask)?;
-        let mut labels = vec![0u32; fine_grid.cell_count()?];
-        let mut stack = vec![0u32; labels.len()];
+        // The coarse grid's labels; each fine stage labels its own grid.
+        let mut labels = vec![0u32; n];
+        let mut stack = vec![0u32; n];
         let mut ranked = [None; MAX_CANDIDATES];
         let ranked = &mut ranked[..candidates.min(MAX_CANDIDATES)];
         let found = largest_components(
@@ -572,7 +574,6 @@ impl Bb8 {
             &mut stack,
             ranked,
         )?;
-        let coarse_labels = labels[..n].to_vec();
         let mut out = Vec::with_capacity(found);
         for (rank, c) in ranked[..found].iter().flatten().enumerate() {
             if (c.cell_count as u32) < th.min_coarse_cells {
@@ -581,7 +582,7 @@ impl Bb8 {
             out.push(self.refine_location(
                 x,
                 obj,
-                (c, &coarse_labels, coarse_probs),
+                (c, &labels, coarse_probs),
                 grid,
                 fine_grid,
                 image,
@@ -824,6 +825,7 @@ impl Bb8 {
         image: &ImageRgb8<'_>,
         k: &Intrinsics,
         s: &mut Solved,
+        scratch: &mut AgreementScratch,
     ) -> Result<CandidateFeatures> {
         let pose = s
             .pose
@@ -841,7 +843,7 @@ impl Bb8 {
             &s.p.window.intrinsics(k)?,
             &s.p.win_rgb,
             size,
-            &mut AgreementScratch::default(),
+            scratch,
         )?;
         Ok(CandidateFeatures {
             seg_score: f64::from(s.p.loc.score),
