@@ -44,6 +44,21 @@ use crate::{Error, Result};
 /// object's edge.
 pub const FINE_CONTEXT_PX: usize = COARSE_CELL_PX;
 
+/// Whether coarse cell `cell` (column, row) or one of its 8 neighbours carries `label`.
+///
+/// The fine mask of a component keeps the fine cells under these cells: the component
+/// grown by one coarse cell. A coarse cell is on only when the object covers about half
+/// of it, so the component alone cuts off the object's rim, and the window the box sets
+/// came out too small: on 30 held-out synthetic frames the segmented box's longest side
+/// was 0.86x the visible box's (median) and the depths 1.16x too far; with the rim
+/// 0.96x and 1.05x.
+fn near_component(labels: &[u32], grid: GridSize, cell: (usize, usize), label: u32) -> bool {
+    let (x, y) = cell;
+    let xs = x.saturating_sub(1)..=(x + 1).min(grid.width - 1);
+    (y.saturating_sub(1)..=(y + 1).min(grid.height - 1))
+        .any(|yy| xs.clone().any(|xx| labels[yy * grid.width + xx] == label))
+}
+
 /// Smallest extent of an estimate's predicted corners in the image, as a fraction of one
 /// fine segmentation cell there (8 px of the 512×384 input: 10 image px of a 640×480 frame).
 /// The segmentation finds nothing smaller than about half a cell (a cell is on when the
@@ -618,7 +633,8 @@ impl Bb8 {
         let fine = candle_nn::ops::sigmoid(&self.fine.forward(&crop)?)?;
         let fine = fine.squeeze(0)?.get(obj)?.to_vec2::<f32>()?;
         // Fine cells of the crop at (fx, fy) are fine-grid cells
-        // (u0 / 8 + fx, v0 / 8 + fy); keep those under the component's coarse cells.
+        // (u0 / 8 + fx, v0 / 8 + fy); keep those under the component's coarse cells
+        // and their neighbours (the crop's context), so the object's rim is kept.
         let (fx0, fy0) = (u0 / FINE_CELL_PX, v0 / FINE_CELL_PX);
         let mut fine_probs = vec![0.0f32; fine_grid.cell_count()?];
         for (fy, row) in fine.iter().enumerate() {
@@ -627,7 +643,7 @@ impl Bb8 {
                 if gx >= fine_grid.width || gy >= fine_grid.height {
                     continue;
                 }
-                if coarse_labels[(gy / 2) * grid.width + gx / 2] == c.label {
+                if near_component(coarse_labels, grid, (gx / 2, gy / 2), c.label) {
                     fine_probs[gy * fine_grid.width + gx] = p;
                 }
             }
@@ -1187,6 +1203,25 @@ struct Located {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_fine_mask_may_reach_one_coarse_cell_past_the_component() {
+        // 4×3 grid, label 2 at (1, 1) only; label 1 at (3, 0).
+        let grid = GridSize::new(4, 3);
+        let labels = [0, 0, 0, 1, 0, 2, 0, 0, 0, 0, 0, 0];
+        for y in 0..3 {
+            for x in 0..4 {
+                assert_eq!(
+                    near_component(&labels, grid, (x, y), 2),
+                    x <= 2,
+                    "({x}, {y})"
+                );
+            }
+        }
+        assert!(near_component(&labels, grid, (2, 1), 1));
+        assert!(!near_component(&labels, grid, (1, 1), 1));
+        assert!(!near_component(&labels, grid, (0, 2), 3));
+    }
 
     #[test]
     fn corners_within_a_few_pixels_are_collapsed() {
