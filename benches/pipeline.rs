@@ -13,6 +13,8 @@
 //!   segmentation, window, corner net, EPnP;
 //! - `pipeline/resize_640x480_to_512x384`, `pipeline/window_112px_to_64x64`:
 //!   the frame's and one window's resampling alone (bb8-core `resample_rgb8`);
+//! - `pipeline/resize_to_tensor_640x480_to_512x384`: the pipeline's resize stage
+//!   (the same bytes in integers, normalised into the segmentation input tensor);
 //! - `pipeline/refine_iteration_{mask,color}`: one refinement iteration of the ape
 //!   (render its 2825-triangle mesh at a pose, mask or colour refiner, corner
 //!   update, EPnP), as `Bb8::refine` runs it;
@@ -27,6 +29,7 @@ mod bench_weights;
 
 use std::hint::black_box;
 
+use bb8_candle::preprocess::resize_to_tensor;
 use bb8_candle::verify::{Verifier, FEATURE_COUNT};
 use bb8_candle::weights::write_with_metadata;
 use bb8_candle::{Bb8, EstimateOptions, ImageRgb8, RefineKind};
@@ -110,6 +113,10 @@ fn bench_pipeline(c: &mut Criterion) {
     g.bench_function(BenchmarkId::new("resize_640x480_to_512x384", &t), |b| {
         b.iter(|| resample_rgb8(&rgb, w, h, &seg_spec, black_box(&mut seg_rgb)).unwrap())
     });
+    g.bench_function(
+        BenchmarkId::new("resize_to_tensor_640x480_to_512x384", &t),
+        |b| b.iter(|| black_box(resize_to_tensor(&img, sw, sh, &meta.input).unwrap())),
+    );
     let s = meta.window_rule.size_px;
     let win = Window::centered(&Point2::new(320.0, 240.0), 112.0, s).unwrap();
     let mut win_rgb = vec![0u8; s * s * 3];

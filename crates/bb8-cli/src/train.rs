@@ -57,13 +57,13 @@ pub struct TrainArgs {
     /// Checkpoint folder; a run with the same options resumes from it [default: OUT with the extension .ckpt]
     #[arg(long)]
     checkpoints: Option<PathBuf>,
-    /// Steps of each segmentation net
+    /// Steps of each segmentation net (0 with --warm-start: keep the warm-started nets as they are)
     #[arg(long, default_value_t = 1500)]
     seg_steps: u64,
-    /// Steps of the corner net
+    /// Steps of the corner net (0 with --warm-start: keep it as it is)
     #[arg(long, default_value_t = 6000)]
     corner_steps: u64,
-    /// Steps of each range classifier (symmetric objects)
+    /// Steps of each range classifier (symmetric objects; 0 with --warm-start: keep them as they are)
     #[arg(long, default_value_t = 1500)]
     classifier_steps: u64,
     /// Steps of each refiner (0: no refiners)

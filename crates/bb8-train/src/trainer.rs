@@ -66,6 +66,20 @@ pub struct LoopReport {
     pub total_seconds: f64,
 }
 
+impl LoopReport {
+    /// The report of a net taken over from a warm start without training: no step, no
+    /// time, no loss (NaN).
+    pub fn untouched() -> Self {
+        Self {
+            steps_run: 0,
+            resumed_from: 0,
+            final_loss: f64::NAN,
+            seconds: 0.0,
+            total_seconds: 0.0,
+        }
+    }
+}
+
 /// Trains the variables in `vars` by minimising `loss(batch)` over batches
 /// `make_batch(step)`. With `checkpoint`, resumes from it when it exists and
 /// saves it periodically and at the end. `config_json` identifies the run:

@@ -181,6 +181,13 @@ fn every_net_trains_and_the_file_loads() {
         &other,
         "neither a checkpoint folder nor a weights file",
     );
+    // 0 steps keep a warm-started net; without a warm start they would ship a random one.
+    let untrained = TrainPlan {
+        warm_start: None,
+        checkpoint_dir: Some(dir.join("ckpt-untrained")),
+        ..from_file.clone()
+    };
+    refused(&mut meta, &untrained, "would leave it untrained");
     let mut meta_other = meta.clone();
     meta_other.objects[0].obj_id = 5;
     refused(
