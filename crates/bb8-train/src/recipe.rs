@@ -373,6 +373,9 @@ pub fn train_all(
         "final_loss": reports.iter().map(|(k, r)| (k.clone(), json!(r.final_loss))).collect::<serde_json::Map<_, _>>(),
         "validation": {"synthetic_mean_corner_error_below_5px_gt_centre": val_proj5.iter().map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>()},
     });
+    if let Some(earlier) = start.provenance() {
+        meta.provenance["warm_start_provenance"] = earlier.clone();
+    }
     // The shipped nets are the plain trunks: fold the training-time norms away.
     let folded = vms
         .iter()

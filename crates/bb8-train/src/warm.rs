@@ -52,6 +52,16 @@ pub struct StartedNet {
 }
 
 impl WarmStart {
+    /// The provenance of the weights set this run starts from (`None` for
+    /// scratch and checkpoints), to carry into the new set's: a set trained in
+    /// several warm-started runs keeps the whole chain.
+    pub fn provenance(&self) -> Option<&serde_json::Value> {
+        match self {
+            Self::Weights { file, .. } => Some(&file.meta.provenance),
+            Self::Scratch | Self::Checkpoints(_) => None,
+        }
+    }
+
     /// The start for `source`: `None` is [`WarmStart::Scratch`], a folder
     /// [`WarmStart::Checkpoints`], a file a weights set, which is read and
     /// checked here and must be for the objects of `meta`, in its order (the

@@ -136,6 +136,13 @@ fn every_net_trains_and_the_file_loads() {
     let copy = train_all(&gen, &mut meta, &from_file, &again_out).unwrap();
     assert_eq!(copy.warm_started["corners"], 3);
     assert_eq!(copy.warm_started.len(), 6);
+    // The new set's provenance carries the one it started from.
+    let first_meta = WeightsFile::read(&out).unwrap().meta;
+    let again_meta = WeightsFile::read(&again_out).unwrap().meta;
+    assert_eq!(
+        again_meta.provenance["warm_start_provenance"],
+        first_meta.provenance
+    );
     let (a, b) = (
         WeightsFile::read(&out).unwrap(),
         WeightsFile::read(&again_out).unwrap(),
