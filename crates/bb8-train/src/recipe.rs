@@ -279,13 +279,11 @@ pub fn train_all(
                 .ok_or_else(|| candle_core::Error::msg(format!("no object {id}")))
         };
         let (seed, batch) = (plan.seed, plan.batch);
-        if steps == 0 {
-            // 0 steps keep a warm-started net as it is (to train some nets of a set longer).
-            if warm.is_none() {
-                candle_core::bail!(
-                    "0 steps of `{key}` would leave it untrained: give it steps, or --warm-start from a set that has it"
-                );
-            }
+        // 0 steps keep a warm-started net as it is (to train some nets of a set longer).
+        if steps == 0 && warm.is_none() {
+            candle_core::bail!(
+                "0 steps of `{key}` would leave it untrained: give it steps, or --warm-start from a set that has it"
+            );
         }
         let report = match (&net, key.as_str()) {
             _ if steps == 0 => LoopReport::untouched(),
