@@ -14,7 +14,7 @@
 //! - `pipeline/resize_640x480_to_512x384`, `pipeline/window_112px_to_64x64`:
 //!   the frame's and one window's resampling alone (bb8-core `resample_rgb8`);
 //! - `pipeline/resize_to_tensor_640x480_to_512x384`: the pipeline's resize stage
-//!   (the same bytes in integers, normalised into the segmentation input tensor);
+//!   (the resampling plus normalisation into the segmentation input tensor);
 //! - `pipeline/refine_iteration_{mask,color}`: one refinement iteration of the ape
 //!   (render its 2825-triangle mesh at a pose, mask or colour refiner, corner
 //!   update, EPnP), as `Bb8::refine` runs it;
