@@ -20,6 +20,7 @@ use std::path::{Path, PathBuf};
 
 use bb8_candle::nets::{SegNetConfig, WindowNetConfig};
 use bb8_candle::weights::{build_net, write_weights, NetConfig, StoreDtype, WeightsMeta};
+use bb8_candle::RefineKind;
 use bb8_core::Intrinsics;
 use bb8_data::bop::read_models_info;
 use bb8_data::synth::{load_bop_objects, BackgroundBank, SceneConfig, SceneGenerator};
@@ -99,7 +100,11 @@ pub fn write_set(
         &discrete(),
         (SegNetConfig::coarse_tiny(n), SegNetConfig::fine_tiny(n)),
         WindowNetConfig::corners_tiny(n),
-        refiners,
+        if refiners {
+            &[RefineKind::Mask, RefineKind::Color]
+        } else {
+            &[]
+        },
     );
     for (k, c) in extra {
         meta.nets.insert((*k).to_string(), c.clone());

@@ -4,7 +4,8 @@
 # looking at real images. The frames come from `bb8 synth` with a seed no training run uses.
 #   bash scripts/synth_eval.sh [WEIGHTS] [OUT_DIR]     (BB8=path/to/bb8 skips the build)
 # WEIGHTS defaults to the shipped assets/weights/bb8-lmo.safetensors, OUT_DIR to target/synth-eval.
-# env: SYNTH_SEED (default 991), SYNTH_COUNT (default 30 images), SYNTH_PER_IMAGE (default 4 objects).
+# env: SYNTH_SEED (default 991), SYNTH_COUNT (default 30 images), SYNTH_PER_IMAGE (default 4 objects),
+#      SYNTH_ARGS (more `bb8 synth` options for a new set, e.g. "--light-ambient 0.3,0.9").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 weights=${1:-assets/weights/bb8-lmo.safetensors}
@@ -21,7 +22,7 @@ if [ ! -d "$ds" ]; then
   tmp="$ds.partial"
   rm -rf "$tmp"
   "$bb8" synth --objects 1,5,6,8,9,10,11,12 --count "$count" --per-image "$per_image" --split test \
-      --seed "$seed" --out "$tmp"
+      --seed "$seed" ${SYNTH_ARGS:-} --out "$tmp"
   # The frames are rendered from the bundled models, so those are the evaluation models too.
   cp -r assets/lmo/models "$tmp/models_eval"
   mv "$tmp" "$ds"

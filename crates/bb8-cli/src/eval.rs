@@ -74,7 +74,7 @@ pub struct EvalArgs {
     #[arg(long)]
     known_boxes: bool,
     #[command(flatten)]
-    candidates: crate::predict::CandidatesArg,
+    candidates: crate::predict::EstimateArgs,
 }
 
 /// Runs `bb8 eval`.
@@ -299,7 +299,7 @@ fn estimate_all(
     per_image: &BTreeMap<(u32, u32), Vec<u32>>,
     overlays: &BTreeSet<(u32, u32)>,
     known_boxes: bool,
-    candidates: &crate::predict::CandidatesArg,
+    candidates: &crate::predict::EstimateArgs,
 ) -> Result<RunOutput, CliError> {
     let overlay_objects = overlay::objects_of(net)?;
     let mut drawn = BTreeMap::new();

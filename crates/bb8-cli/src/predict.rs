@@ -21,6 +21,7 @@ use std::time::Instant;
 
 use bb8_candle::json::{EstimateRecord, ImageRecord};
 use bb8_candle::pipeline::MAX_CANDIDATES;
+use bb8_candle::refine::MAX_REFINE_ITERATIONS;
 use bb8_candle::{Bb8, Estimate, EstimateOptions, ImageRgb8};
 use bb8_core::{Bbox3, Intrinsics};
 use bb8_data::viz::{draw_pose, ESTIMATE_BLUE};
@@ -28,6 +29,7 @@ use clap::{ArgGroup, Args};
 use image::RgbImage;
 
 use crate::error::CliError;
+use crate::refine_kind::RefineKindArg;
 use crate::score::{parent_dir, write_file_atomically};
 
 /// The file name standing for the standard output in `--json -`.
@@ -82,12 +84,13 @@ pub struct PredictArgs {
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
     #[command(flatten)]
-    candidates: CandidatesArg,
+    candidates: EstimateArgs,
 }
 
-/// `--candidates N`, shared by `bb8 predict` and `bb8 eval`.
+/// The pipeline options `bb8 predict` and `bb8 eval` share: candidate
+/// locations and refinement.
 #[derive(Debug, Clone, Copy, clap::Args)]
-pub struct CandidatesArg {
+pub struct EstimateArgs {
     /// Candidate locations per object, 1 to 8: 1 is the paper's rule (the largest segmented
     /// component); with more, each of the largest components is posed and the candidate verifier of
     /// the weights (bb8 fit-verifier) keeps the most probable. Default: 4 for a set with a
@@ -99,17 +102,27 @@ pub struct CandidatesArg {
     /// more probable one keeps it and the other takes its next candidate)
     #[arg(long)]
     shared_places: bool,
+    /// Refinement iterations after the pose net (paper Section 3.4; the paper uses 2), 0 to 8;
+    /// needs the set's refiners (bb8 train --refiner-steps)
+    #[arg(long, value_name = "N", default_value_t = 0,
+          value_parser = clap::value_parser!(u16).range(0..=MAX_REFINE_ITERATIONS as i64))]
+    refine: u16,
+    /// Which refiner the iterations run
+    #[arg(long, value_enum, default_value_t = RefineKindArg::Mask)]
+    refine_kind: RefineKindArg,
 }
 
-impl CandidatesArg {
-    /// `base` with the candidate count asked (or the set's recommendation)
-    /// and the place rule.
+impl EstimateArgs {
+    /// `base` with the candidate count asked (or the set's recommendation),
+    /// the place rule and the refinement asked.
     pub fn apply(&self, net: &Bb8, base: EstimateOptions) -> EstimateOptions {
         EstimateOptions {
             candidates: self
                 .n
                 .map_or_else(|| net.recommended_candidates(), usize::from),
             exclusive_places: !self.shared_places,
+            refine_iterations: usize::from(self.refine),
+            refine_kind: self.refine_kind.into(),
             ..base
         }
     }

@@ -20,6 +20,7 @@ use serde_json::{json, Map, Value};
 
 use crate::assets::{assets_dir, models_dir};
 use crate::error::CliError;
+use crate::light::LightArgs;
 
 /// Thumbnail side on the contact sheet \[px\].
 const THUMB_W: u32 = 320;
@@ -63,6 +64,8 @@ pub struct SynthArgs {
     /// Split folder name
     #[arg(long, default_value = "train_synth")]
     split: String,
+    #[command(flatten)]
+    light: LightArgs,
 }
 
 /// Runs `bb8 synth`.
@@ -97,7 +100,7 @@ pub fn run(args: &SynthArgs, out: &mut dyn Write) -> Result<(), CliError> {
     } else {
         others
     };
-    let cfg = SceneConfig::lmo();
+    let cfg = SceneConfig::lmo().light(args.light.config()?);
     let k = cfg.k;
     let (w, h) = (cfg.width, cfg.height);
     let gen = SceneGenerator::new(objects, occluders, backgrounds, cfg)

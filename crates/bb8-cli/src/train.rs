@@ -8,6 +8,7 @@ use std::path::PathBuf;
 
 use bb8_candle::nets::{SegNetConfig, WindowNetConfig};
 use bb8_candle::weights::NetConfig;
+use bb8_candle::RefineKind;
 use bb8_core::Symmetry;
 use bb8_data::bop::read_models_info;
 use bb8_data::synth::{
@@ -19,6 +20,8 @@ use clap::{Args, ValueEnum};
 
 use crate::assets::{assets_dir, models_dir};
 use crate::error::CliError;
+use crate::light::LightArgs;
+use crate::refine_kind::RefineKindArg;
 
 /// Architecture preset of the coarse segmentation net.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -69,6 +72,10 @@ pub struct TrainArgs {
     /// Steps of each refiner (0: no refiners)
     #[arg(long, default_value_t = 0)]
     refiner_steps: u64,
+    /// Which refiners to train with --refiner-steps, comma-separated: mask, color (each kind
+    /// adds one net of about 1.9 MB per object)
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "mask,color")]
+    refiners: Vec<RefineKindArg>,
     /// Steps of the 'Direct' pose head, the baseline of the paper's Table 1 (0: no Direct head)
     #[arg(long, default_value_t = 0)]
     direct_steps: u64,
@@ -115,10 +122,24 @@ pub struct TrainArgs {
     /// new steps see its images again
     #[arg(long, value_name = "DIR|FILE")]
     warm_start: Option<PathBuf>,
+    #[command(flatten)]
+    light: LightArgs,
 }
 
 /// Environment variable that sizes rayon's global pool (read once, at its first use).
 const RAYON_THREADS_ENV: &str = "RAYON_NUM_THREADS";
+
+/// The refiner kinds to train: those of --refiners (each once), none
+/// without --refiner-steps.
+fn refiner_kinds(args: &TrainArgs) -> Vec<RefineKind> {
+    if args.refiner_steps == 0 {
+        return Vec::new();
+    }
+    let mut kinds = args.refiners.clone();
+    kinds.sort();
+    kinds.dedup();
+    kinds.into_iter().map(RefineKind::from).collect()
+}
 
 /// Runs `bb8 train`.
 pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
@@ -164,7 +185,9 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
         .collect();
     let backgrounds = BackgroundBank::load_dir(&assets.join("backgrounds"))?;
     let occluders = default_occluders(&assets, &assets.join("lmo/models"), &args.objects)?;
-    let cfg = SceneConfig::lmo().window(WindowRule::default().size_px(args.window_px));
+    let cfg = SceneConfig::lmo()
+        .window(WindowRule::default().size_px(args.window_px))
+        .light(args.light.config()?);
     let distractors = default_distractors(&occluders)?;
     let gen = SceneGenerator::new(objects, occluders, backgrounds, cfg)
         .map_err(CliError::input)?
@@ -179,7 +202,7 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
         &discrete,
         (args.coarse_net.config(n), SegNetConfig::fine_tiny(n)),
         corners,
-        args.refiner_steps > 0,
+        &refiner_kinds(args),
     );
     if args.direct_steps > 0 {
         let direct = WindowNetConfig {
@@ -200,7 +223,6 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
         batch: args.batch,
         lr: args.lr,
         seed: args.seed,
-        refiners: args.refiner_steps > 0,
         val_samples: args.val_samples,
         checkpoint_dir: Some(
             args.checkpoints

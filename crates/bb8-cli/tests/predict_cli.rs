@@ -457,6 +457,32 @@ fn bad_inputs_are_one_line_errors() {
             vec!["--image", &img, "--camera", CAMERA, "--json", j],
             "--weights",
         ),
+        (
+            vec![
+                "--weights",
+                &w,
+                "--image",
+                &img,
+                "--camera",
+                CAMERA,
+                "--refine",
+                "9",
+            ],
+            "--refine",
+        ),
+        (
+            vec![
+                "--weights",
+                &w,
+                "--image",
+                &img,
+                "--camera",
+                CAMERA,
+                "--refine-kind",
+                "depth",
+            ],
+            "--refine-kind",
+        ),
     ] {
         fails(&dir, &args, needle, &keep);
     }

@@ -11,6 +11,7 @@ use bb8_candle::weights::{
     write_weights, AnyNet, InputSpec, MirrorPlaneSpec, NetConfig, ObjectInfo, StoreDtype,
     SymmetryHandling, Thresholds, WeightsMeta, WindowRuleSpec, FORMAT_VERSION,
 };
+use bb8_candle::RefineKind;
 use bb8_core::mirror::MirrorPlane;
 use bb8_core::Symmetry;
 use bb8_data::synth::{object_name, Perturbation, SceneGenerator};
@@ -42,8 +43,6 @@ pub struct TrainPlan {
     pub lr: f64,
     /// Random seed (data and initialisation).
     pub seed: u64,
-    /// Train refiners (mask and colour).
-    pub refiners: bool,
     /// Validation windows (held-out synthetic, different seed).
     pub val_samples: usize,
     /// Folder for checkpoints (resume); `None`: no checkpoints.
@@ -116,13 +115,14 @@ fn plane_spec(p: MirrorPlane) -> MirrorPlaneSpec {
 }
 
 /// The metadata of a set for the generator's objects (BOP symmetries are
-/// passed in, as the generator keeps only the parsed symmetry).
+/// passed in, as the generator keeps only the parsed symmetry), with a
+/// refiner of each kind in `refiners` per object (none when empty).
 pub fn meta_for(
     gen: &SceneGenerator,
     bop_discrete: &BTreeMap<u32, Vec<[f64; 16]>>,
     seg: (SegNetConfig, SegNetConfig),
     corners: WindowNetConfig,
-    refiners: bool,
+    refiners: &[RefineKind],
 ) -> WeightsMeta {
     let n = gen.objects().len();
     let mut nets = BTreeMap::new();
@@ -145,19 +145,12 @@ pub fn meta_for(
             };
             nets.insert(format!("classifier.{}", o.obj_id), NetConfig::Window(c));
         }
-        if refiners {
-            for color in [false, true] {
-                let c = WindowNetConfig {
-                    input_px: size,
-                    ..WindowNetConfig::refiner_tiny(color)
-                };
-                let kind = if color {
-                    "refiner_color"
-                } else {
-                    "refiner_mask"
-                };
-                nets.insert(format!("{kind}.{}", o.obj_id), NetConfig::Window(c));
-            }
+        for &kind in refiners {
+            let c = WindowNetConfig {
+                input_px: size,
+                ..WindowNetConfig::refiner_tiny(kind == RefineKind::Color)
+            };
+            nets.insert(kind.net_key(o.obj_id), NetConfig::Window(c));
         }
         let b = o.bbox;
         objects.push(ObjectInfo {
@@ -363,11 +356,17 @@ pub fn train_all(
     meta.provenance = json!({
         "data": "synthetic renders of the object meshes on bundled background photos (bb8-data synth)",
         "seed": plan.seed,
+        "light": {
+            "ambient": gen.config().light.ambient,
+            "diffuse": gen.config().light.diffuse,
+            "kelvin": gen.config().light.kelvin,
+        },
         "batch": plan.batch,
         "lr": plan.lr,
         "steps": reports.iter().map(|(k, r)| (k.clone(), json!(r.steps_run + r.resumed_from))).collect::<serde_json::Map<_, _>>(),
         "train_seconds": reports.iter().map(|(k, r)| (k.clone(), json!(r.total_seconds))).collect::<serde_json::Map<_, _>>(),
         "warm_start_steps": warm_started.iter().map(|(k, s)| (k.clone(), json!(s))).collect::<serde_json::Map<_, _>>(),
+        "total_steps": reports.iter().map(|(k, r)| (k.clone(), json!(r.steps_run + r.resumed_from + warm_started.get(k).copied().unwrap_or(0)))).collect::<serde_json::Map<_, _>>(),
         "final_loss": reports.iter().map(|(k, r)| (k.clone(), json!(r.final_loss))).collect::<serde_json::Map<_, _>>(),
         "validation": {"synthetic_mean_corner_error_below_5px_gt_centre": val_proj5.iter().map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>()},
     });

@@ -144,13 +144,19 @@ impl WarmStart {
     }
 }
 
-/// Steps the provenance of a weights set says net `key` was trained (in the
-/// run that wrote it); 0 when it does not say.
+/// Steps the provenance of a weights set says net `key` was trained: its
+/// `total_steps` (over the warm starts it came from), else, in sets written
+/// before that field, the `steps` of the run that wrote it; 0 when it does
+/// not say.
 fn trained_steps(meta: &WeightsMeta, key: &str) -> u64 {
-    meta.provenance
-        .get("steps")
-        .and_then(|s| s.get(key))
-        .and_then(serde_json::Value::as_u64)
+    ["total_steps", "steps"]
+        .iter()
+        .find_map(|field| {
+            meta.provenance
+                .get(field)
+                .and_then(|s| s.get(key))
+                .and_then(serde_json::Value::as_u64)
+        })
         .unwrap_or(0)
 }
 

@@ -54,7 +54,7 @@ fn a_refiner_batch_is_what_the_pipeline_feeds_its_refiner() {
         &discrete,
         (SegNetConfig::coarse_tiny(2), SegNetConfig::fine_tiny(2)),
         WindowNetConfig::corners_tiny(2),
-        true,
+        &[RefineKind::Mask, RefineKind::Color],
     );
     let meshes = render_meshes(&gen).unwrap();
     let mut nets = BTreeMap::new();

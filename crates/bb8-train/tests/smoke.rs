@@ -9,7 +9,7 @@ use std::path::Path;
 
 use bb8_candle::nets::{SegNetConfig, WindowNetConfig};
 use bb8_candle::weights::WeightsFile;
-use bb8_candle::{Bb8, EstimateOptions, ImageRgb8};
+use bb8_candle::{Bb8, EstimateOptions, ImageRgb8, RefineKind};
 use bb8_data::bop::read_models_info;
 use bb8_data::synth::{load_bop_objects, BackgroundBank, SceneConfig, SceneGenerator};
 use bb8_train::recipe::{meta_for, train_all, NetSteps, TrainPlan};
@@ -31,7 +31,7 @@ fn every_net_trains_and_the_file_loads() {
         &discrete,
         (SegNetConfig::coarse_tiny(1), SegNetConfig::fine_tiny(1)),
         WindowNetConfig::corners_tiny(1),
-        true,
+        &[RefineKind::Mask, RefineKind::Color],
     );
     let dir = std::env::temp_dir().join(format!("bb8-smoke-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -47,7 +47,6 @@ fn every_net_trains_and_the_file_loads() {
         batch: 2,
         lr: 1e-3,
         seed: 1,
-        refiners: true,
         val_samples: 2,
         checkpoint_dir: Some(dir.join("ckpt")),
         only: Some(vec!["coarse".into(), "fine".into()]),

@@ -94,7 +94,40 @@ impl Default for LightConfig {
     }
 }
 
+/// Largest ambient or directional intensity [`LightConfig::validate`]
+/// accepts: 4 saturates any surface colour but the darkest.
+pub const MAX_LIGHT_INTENSITY: f64 = 4.0;
+
 impl LightConfig {
+    /// Checks the ranges: intensities finite with `0 ≤ lo ≤ hi ≤`
+    /// [`MAX_LIGHT_INTENSITY`], temperatures `0 < lo ≤ hi`, the angle in
+    /// 0–90°.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, (lo, hi)) in [("ambient", self.ambient), ("diffuse", self.diffuse)] {
+            if !(lo.is_finite()
+                && hi.is_finite()
+                && 0.0 <= lo
+                && lo <= hi
+                && hi <= MAX_LIGHT_INTENSITY)
+            {
+                return Err(format!(
+                    "{name} light range {lo},{hi}: needs 0 <= low <= high <= {MAX_LIGHT_INTENSITY}"
+                ));
+            }
+        }
+        let (k0, k1) = self.kelvin;
+        if !(k0.is_finite() && k1.is_finite() && 0.0 < k0 && k0 <= k1) {
+            return Err(format!(
+                "colour temperature range {k0},{k1} K: needs 0 < low <= high"
+            ));
+        }
+        let a = self.max_angle_from_camera_deg;
+        if !(0.0..=90.0).contains(&a) {
+            return Err(format!("light angle {a} deg: needs 0-90"));
+        }
+        Ok(())
+    }
+
     /// Draws a light.
     pub fn sample(&self, rng: &mut Pcg32) -> Light {
         // Uniform on the spherical cap around the direction back to the camera (−z).
@@ -126,6 +159,40 @@ mod tests {
         assert_eq!(blackbody_rgb(100.0), BLACKBODY_RGB[0].1);
         assert_eq!(blackbody_rgb(f64::NAN), BLACKBODY_RGB[0].1);
         assert_eq!(blackbody_rgb(1e6), BLACKBODY_RGB[6].1);
+    }
+
+    #[test]
+    fn bad_ranges_are_refused() {
+        assert!(LightConfig::default().validate().is_ok());
+        let bad = [
+            LightConfig {
+                ambient: (0.6, 0.3),
+                ..LightConfig::default()
+            },
+            LightConfig {
+                diffuse: (-0.1, 0.5),
+                ..LightConfig::default()
+            },
+            LightConfig {
+                diffuse: (0.1, f64::NAN),
+                ..LightConfig::default()
+            },
+            LightConfig {
+                ambient: (0.1, MAX_LIGHT_INTENSITY + 1.0),
+                ..LightConfig::default()
+            },
+            LightConfig {
+                kelvin: (0.0, 5000.0),
+                ..LightConfig::default()
+            },
+            LightConfig {
+                max_angle_from_camera_deg: 120.0,
+                ..LightConfig::default()
+            },
+        ];
+        for cfg in bad {
+            assert!(cfg.validate().is_err(), "{cfg:?}");
+        }
     }
 
     #[test]

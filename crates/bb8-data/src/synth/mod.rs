@@ -15,7 +15,7 @@ pub mod window;
 
 pub use augment::{augment, AugmentConfig};
 pub use background::BackgroundBank;
-pub use lighting::{Light, LightConfig};
+pub use lighting::{Light, LightConfig, MAX_LIGHT_INTENSITY};
 pub use objects::{default_distractors, default_occluders, load_bop_objects, object_name};
 pub use primitives::primitive_distractors;
 pub use recolor::{RecolorConfig, TargetPalette};

@@ -194,6 +194,13 @@ impl SceneConfig {
         self
     }
 
+    /// Sets the lighting ranges.
+    #[must_use]
+    pub fn light(mut self, light: LightConfig) -> Self {
+        self.light = light;
+        self
+    }
+
     /// Sets the photometric augmentation.
     #[must_use]
     pub fn augment(mut self, augment: AugmentConfig) -> Self {
@@ -414,6 +421,7 @@ impl SceneGenerator {
             o.mesh_ref()
                 .map_err(|e| format!("object {}: {e}", o.obj_id))?;
         }
+        cfg.light.validate()?;
         let sampler = PoseSampler::new(cfg.poses)?;
         let palette = TargetPalette::from_vertex_colours(
             objects.iter().filter_map(|o| o.mesh.colors_rgb.as_deref()),
