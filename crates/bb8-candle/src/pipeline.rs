@@ -935,7 +935,12 @@ impl Bb8 {
             .ok_or_else(|| Error::input(format!("this weights set has no object {obj_id}")))?;
         let net = self.refiners.get(&(obj_id, kind)).ok_or_else(|| {
             Error::input(format!(
-                "this weights set has no {kind:?} refiner for object {obj_id} (net `{}`)",
+                "this weights set has no {} refiner for object {obj_id} (net `{}`; `bb8 train \
+                 --refiner-steps` trains refiners)",
+                match kind {
+                    RefineKind::Mask => "mask",
+                    RefineKind::Color => "colour",
+                },
                 kind.net_key(obj_id)
             ))
         })?;
