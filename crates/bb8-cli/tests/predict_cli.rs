@@ -273,6 +273,25 @@ fn bad_inputs_are_one_line_errors() {
     let fixtures = repo().join("weights_format/fixtures");
     let garbage = fixtures.join("garbage.safetensors");
     let no_weights = dir.join("none.safetensors");
+    // The fixture set (with refiners) on a good image and camera, then
+    // refinement options; the shipped set has no refiners.
+    let good = [
+        "--weights",
+        w.as_str(),
+        "--image",
+        img.as_str(),
+        "--camera",
+        CAMERA,
+    ];
+    let shipped = repo().join("assets/weights/bb8-lmo.safetensors");
+    let no_refiners = [
+        "--weights",
+        s(&shipped),
+        "--image",
+        img.as_str(),
+        "--camera",
+        CAMERA,
+    ];
     for (args, needle) in [
         (
             vec![
@@ -457,45 +476,13 @@ fn bad_inputs_are_one_line_errors() {
             vec!["--image", &img, "--camera", CAMERA, "--json", j],
             "--weights",
         ),
+        ([&good[..], &["--refine", "9"]].concat(), "--refine"),
         (
-            vec![
-                "--weights",
-                &w,
-                "--image",
-                &img,
-                "--camera",
-                CAMERA,
-                "--refine",
-                "9",
-            ],
-            "--refine",
-        ),
-        (
-            vec![
-                "--weights",
-                &w,
-                "--image",
-                &img,
-                "--camera",
-                CAMERA,
-                "--refine",
-                "2",
-                "--json",
-                j,
-            ],
+            [&no_refiners[..], &["--refine", "2", "--json", j]].concat(),
             "no mask refiner for object 1",
         ),
         (
-            vec![
-                "--weights",
-                &w,
-                "--image",
-                &img,
-                "--camera",
-                CAMERA,
-                "--refine-kind",
-                "depth",
-            ],
+            [&good[..], &["--refine-kind", "depth"]].concat(),
             "--refine-kind",
         ),
     ] {
