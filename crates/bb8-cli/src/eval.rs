@@ -74,7 +74,7 @@ pub struct EvalArgs {
     #[arg(long)]
     known_boxes: bool,
     #[command(flatten)]
-    candidates: crate::predict::EstimateArgs,
+    estimate: crate::predict::EstimateArgs,
 }
 
 /// Runs `bb8 eval`.
@@ -106,7 +106,7 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<(), CliError> {
         &per_image,
         &wanted_overlays,
         args.known_boxes,
-        &args.candidates,
+        &args.estimate,
     )?;
     let (estimates, times) = (run.estimates, run.times);
     bb8_data::write_results(&args.out, &estimates)?;
@@ -299,7 +299,7 @@ fn estimate_all(
     per_image: &BTreeMap<(u32, u32), Vec<u32>>,
     overlays: &BTreeSet<(u32, u32)>,
     known_boxes: bool,
-    candidates: &crate::predict::EstimateArgs,
+    estimate: &crate::predict::EstimateArgs,
 ) -> Result<RunOutput, CliError> {
     let overlay_objects = overlay::objects_of(net)?;
     let mut drawn = BTreeMap::new();
@@ -316,7 +316,7 @@ fn estimate_all(
         let t0 = Instant::now();
         let image = ImageRgb8::new(img.as_raw(), w, h)
             .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?;
-        let opts = candidates.apply(
+        let opts = estimate.apply(
             net,
             EstimateOptions {
                 objects: Some(objs.clone()),

@@ -84,7 +84,7 @@ pub struct PredictArgs {
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
     #[command(flatten)]
-    candidates: EstimateArgs,
+    estimate: EstimateArgs,
 }
 
 /// The pipeline options `bb8 predict` and `bb8 eval` share: candidate
@@ -340,7 +340,7 @@ fn predict_one(
         .to_rgb8();
     let (w, h) = (img.width() as usize, img.height() as usize);
     let view = ImageRgb8::new(img.as_raw(), w, h).map_err(|e| bad(e.to_string()))?;
-    let opts = args.candidates.apply(
+    let opts = args.estimate.apply(
         net,
         EstimateOptions {
             objects: args.objects.clone(),
