@@ -10,12 +10,14 @@
 //!                 "center_px": [u, v], "box_px": [u_min, v_min, u_max, v_max], "range": "r2",
 //!                 "candidate": 0, "verification": null,
 //!                 "time_ms": {"resize": …, "coarse": …, "fine": …, "classifier": …,
-//!                             "corners": …, "pnp": …, "verify": …, "total": …}}]}
+//!                             "corners": …, "pnp": …, "verify": …, "refine": …,
+//!                             "total": …}}]}
 //! ```
 
 use serde::{Deserialize, Serialize};
 
 use crate::pipeline::{Estimate, StageTimings};
+use crate::refine::RefineTiming;
 
 /// Milliseconds per second.
 const MS_PER_S: f64 = 1e3;
@@ -38,6 +40,9 @@ pub struct StageTimesMs {
     /// Rendering and scoring candidate poses (several candidates only).
     #[serde(default)]
     pub verify: f64,
+    /// Refinement, all iterations together (0 without `--refine`).
+    #[serde(default)]
+    pub refine: f64,
     /// Sum of the stages (refinement iterations included).
     pub total: f64,
 }
@@ -52,6 +57,7 @@ impl From<&StageTimings> for StageTimesMs {
             corners: t.corners_s * MS_PER_S,
             pnp: t.pnp_s * MS_PER_S,
             verify: t.verify_s * MS_PER_S,
+            refine: t.refine.iter().map(RefineTiming::total_s).sum::<f64>() * MS_PER_S,
             total: t.total_s() * MS_PER_S,
         }
     }
@@ -167,7 +173,12 @@ mod tests {
                 corners_s: 0.004,
                 pnp_s: 0.0005,
                 verify_s: 0.001,
-                ..StageTimings::default()
+                refine_iterations: 1,
+                refine: {
+                    let mut r = [RefineTiming::default(); crate::refine::MAX_REFINE_ITERATIONS];
+                    r[0].net_s = 0.002;
+                    r
+                },
             },
         };
         let rec = EstimateRecord::new(&e, "can");
@@ -183,7 +194,8 @@ mod tests {
         assert_eq!(v["candidate"], 2);
         assert_eq!(v["verification"], 0.75);
         assert!((v["time_ms"]["verify"].as_f64().unwrap() - 1.0).abs() < 1e-12);
-        assert!((v["time_ms"]["total"].as_f64().unwrap() - 11.5).abs() < 1e-9);
+        assert!((v["time_ms"]["refine"].as_f64().unwrap() - 2.0).abs() < 1e-12);
+        assert!((v["time_ms"]["total"].as_f64().unwrap() - 13.5).abs() < 1e-9);
         let back: EstimateRecord = serde_json::from_value(v).unwrap();
         assert_eq!(back, rec);
     }

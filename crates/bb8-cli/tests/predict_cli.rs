@@ -107,9 +107,52 @@ fn check_record_schema(rec: &Value, image: &str) {
         // The fixture's object is symmetric: a classifier chose a range.
         assert!(e["range"].as_str().unwrap().starts_with('r'));
         let t = &e["time_ms"];
-        let stages = ["resize", "coarse", "fine", "classifier", "corners", "pnp"];
+        let stages = [
+            "resize",
+            "coarse",
+            "fine",
+            "classifier",
+            "corners",
+            "pnp",
+            "verify",
+            "refine",
+        ];
         let sum: f64 = stages.iter().map(|k| t[*k].as_f64().unwrap()).sum();
         assert!((sum - t["total"].as_f64().unwrap()).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn refinement_moves_the_pose_and_is_timed() {
+    let run = |extra: &[&str]| -> Value {
+        let w = weights();
+        let img = dev_image("000102.png");
+        let mut a = vec![
+            "predict",
+            "--weights",
+            &w,
+            "--image",
+            &img,
+            "--camera",
+            CAMERA,
+        ];
+        a.extend_from_slice(extra);
+        a.extend_from_slice(&["--json", "-"]);
+        let o = bb8(&a);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+        check_record_schema(&v["images"][0], &img);
+        v["images"][0]["estimates"][0].clone()
+    };
+    let plain = run(&[]);
+    assert_eq!(plain["time_ms"]["refine"].as_f64().unwrap(), 0.0);
+    for kind in ["mask", "color"] {
+        let refined = run(&["--refine", "2", "--refine-kind", kind]);
+        assert!(
+            refined["time_ms"]["refine"].as_f64().unwrap() > 0.0,
+            "{kind}"
+        );
+        assert_ne!(refined["t_mm"], plain["t_mm"], "{kind}");
     }
 }
 
