@@ -122,22 +122,17 @@ fn check_record_schema(rec: &Value, image: &str) {
     }
 }
 
+/// `--weights W --image IMG --camera` with the LM-O camera.
+fn inputs<'a>(weights: &'a str, image: &'a str) -> [&'a str; 6] {
+    ["--weights", weights, "--image", image, "--camera", CAMERA]
+}
+
 #[test]
 fn refinement_moves_the_pose_and_is_timed() {
     let run = |extra: &[&str]| -> Value {
         let w = weights();
         let img = dev_image("000102.png");
-        let mut a = vec![
-            "predict",
-            "--weights",
-            &w,
-            "--image",
-            &img,
-            "--camera",
-            CAMERA,
-        ];
-        a.extend_from_slice(extra);
-        a.extend_from_slice(&["--json", "-"]);
+        let a = [&["predict"][..], &inputs(&w, &img), extra, &["--json", "-"]].concat();
         let o = bb8(&a);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let v: Value = serde_json::from_slice(&o.stdout).unwrap();
@@ -318,23 +313,9 @@ fn bad_inputs_are_one_line_errors() {
     let no_weights = dir.join("none.safetensors");
     // The fixture set (with refiners) on a good image and camera, then
     // refinement options; the shipped set has no refiners.
-    let good = [
-        "--weights",
-        w.as_str(),
-        "--image",
-        img.as_str(),
-        "--camera",
-        CAMERA,
-    ];
+    let good = inputs(&w, &img);
     let shipped = repo().join("assets/weights/bb8-lmo.safetensors");
-    let no_refiners = [
-        "--weights",
-        s(&shipped),
-        "--image",
-        img.as_str(),
-        "--camera",
-        CAMERA,
-    ];
+    let no_refiners = inputs(s(&shipped), &img);
     for (args, needle) in [
         (
             vec![
