@@ -17,7 +17,6 @@
 use serde::{Deserialize, Serialize};
 
 use crate::pipeline::{Estimate, StageTimings};
-use crate::refine::RefineTiming;
 
 /// Milliseconds per second.
 const MS_PER_S: f64 = 1e3;
@@ -57,7 +56,7 @@ impl From<&StageTimings> for StageTimesMs {
             corners: t.corners_s * MS_PER_S,
             pnp: t.pnp_s * MS_PER_S,
             verify: t.verify_s * MS_PER_S,
-            refine: t.refine.iter().map(RefineTiming::total_s).sum::<f64>() * MS_PER_S,
+            refine: t.refine_s() * MS_PER_S,
             total: t.total_s() * MS_PER_S,
         }
     }
@@ -175,7 +174,8 @@ mod tests {
                 verify_s: 0.001,
                 refine_iterations: 1,
                 refine: {
-                    let mut r = [RefineTiming::default(); crate::refine::MAX_REFINE_ITERATIONS];
+                    let mut r = [crate::refine::RefineTiming::default();
+                        crate::refine::MAX_REFINE_ITERATIONS];
                     r[0].net_s = 0.002;
                     r
                 },

@@ -119,7 +119,13 @@ impl StageTimings {
             + self.corners_s
             + self.pnp_s
             + self.verify_s
-            + self.refine.iter().map(RefineTiming::total_s).sum::<f64>()
+            + self.refine_s()
+    }
+
+    /// Refinement, all iterations together \[s\] (entries past
+    /// `refine_iterations` are zero).
+    pub fn refine_s(&self) -> f64 {
+        self.refine.iter().map(RefineTiming::total_s).sum()
     }
 }
 
