@@ -36,6 +36,7 @@ fn fine_net_has_stride_8() {
 fn window_nets_give_their_output_sizes() {
     for cfg in [
         WindowNetConfig::corners_tiny(1),
+        WindowNetConfig::corners_wide(8),
         WindowNetConfig::direct_tiny(3),
         WindowNetConfig::classifier_tiny(4),
         WindowNetConfig::refiner_tiny(false),
@@ -63,4 +64,12 @@ fn bad_configs_are_rejected() {
     w.input_px = 64;
     w.layers[0].k = 2;
     assert!(w.validate().is_err());
+}
+
+#[test]
+fn the_wide_corner_net_costs_about_twice_the_tiny_one() {
+    let tiny = WindowNetConfig::corners_tiny(8).flops() as f64 / 1e6;
+    let wide = WindowNetConfig::corners_wide(8).flops() as f64 / 1e6;
+    assert!((72.0..74.0).contains(&tiny), "{tiny} MFLOP");
+    assert!((133.0..134.0).contains(&wide), "{wide} MFLOP");
 }

@@ -42,6 +42,29 @@ impl CoarseNet {
     }
 }
 
+/// Architecture preset of the corner net.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CornerNet {
+    /// [`WindowNetConfig::corners_tiny`].
+    Tiny,
+    /// [`WindowNetConfig::corners_wide`].
+    Wide,
+}
+
+impl CornerNet {
+    /// The preset's configuration for `n_objects` objects on `window_px` windows.
+    fn config(self, n_objects: usize, window_px: usize) -> WindowNetConfig {
+        let preset = match self {
+            Self::Tiny => WindowNetConfig::corners_tiny(n_objects),
+            Self::Wide => WindowNetConfig::corners_wide(n_objects),
+        };
+        WindowNetConfig {
+            input_px: window_px,
+            ..preset
+        }
+    }
+}
+
 /// Options of `bb8 train`.
 #[derive(Debug, Args)]
 #[command(
@@ -99,6 +122,10 @@ pub struct TrainArgs {
     /// (16–64 channels, about 2x the FLOPs, for sets of several objects)
     #[arg(long, value_enum, default_value_t = CoarseNet::Tiny)]
     coarse_net: CoarseNet,
+    /// Corner net: `tiny` (16–128 channels, 73 MFLOP for 8 objects) or `wide` (32–256 channels
+    /// and a 512-wide hidden layer, 134 MFLOP, for sets of several objects)
+    #[arg(long, value_enum, default_value_t = CornerNet::Tiny)]
+    corner_net: CornerNet,
     /// Side of the pose-net window, in pixels
     #[arg(long, default_value_t = 64)]
     window_px: usize,
@@ -193,10 +220,7 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
         .map_err(CliError::input)?
         .with_distractors(distractors);
     let n = args.objects.len();
-    let corners = WindowNetConfig {
-        input_px: args.window_px,
-        ..WindowNetConfig::corners_tiny(n)
-    };
+    let corners = args.corner_net.config(n, args.window_px);
     let mut meta = meta_for(
         &gen,
         &discrete,

@@ -10,7 +10,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use bb8_candle::nets::SegNetConfig;
+use bb8_candle::nets::{SegNetConfig, WindowNetConfig};
 use bb8_candle::weights::{NetConfig, WeightsFile};
 
 fn repo() -> PathBuf {
@@ -121,18 +121,33 @@ fn table1_writes_direct_bb_and_the_symmetry_ablation() {
         "--no-symmetry-handling",
         "--coarse-net",
         "wide",
+        "--corner-net",
+        "wide",
         "--out",
         s(&b),
     ];
     args.extend(common);
     ok(&args);
-    // `--coarse-net` picks the coarse net's preset; the file records it and loads with it.
-    for (w, want) in [
-        (&a, SegNetConfig::coarse_tiny(2)),
-        (&b, SegNetConfig::coarse_wide(1)),
+    // `--coarse-net` and `--corner-net` pick the presets; the file records them and
+    // loads with them.
+    for (w, coarse, corners) in [
+        (
+            &a,
+            SegNetConfig::coarse_tiny(2),
+            WindowNetConfig::corners_tiny(2),
+        ),
+        (
+            &b,
+            SegNetConfig::coarse_wide(1),
+            WindowNetConfig::corners_wide(1),
+        ),
     ] {
         let file = WeightsFile::read(w).unwrap();
-        assert_eq!(file.meta.nets.get("coarse"), Some(&NetConfig::Seg(want)));
+        assert_eq!(file.meta.nets.get("coarse"), Some(&NetConfig::Seg(coarse)));
+        assert_eq!(
+            file.meta.nets.get("corners"),
+            Some(&NetConfig::Window(corners))
+        );
     }
 
     let md_path = dir.join("table1.md");

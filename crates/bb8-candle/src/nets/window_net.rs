@@ -81,6 +81,26 @@ impl WindowNetConfig {
         }
     }
 
+    /// A wider corner net for a set of several objects: 32–256 channels and a
+    /// 512-wide hidden layer, about 1.8× the FLOPs of [`Self::corners_tiny`]
+    /// (133.5 against 72.7 MFLOP for 8 objects on a 64×64 window).
+    #[rustfmt::skip]
+    pub fn corners_wide(n_objects: usize) -> Self {
+        Self {
+            layers: vec![
+                ConvSpec::c3(32, 2),
+                ConvSpec::c3(48, 1),
+                ConvSpec::c3(64, 2),
+                ConvSpec::c3(96, 1),
+                ConvSpec::c3(128, 2),
+                ConvSpec::c3(192, 1),
+                ConvSpec::c3(256, 2),
+            ],
+            hidden: vec![512],
+            ..Self::corners_tiny(n_objects)
+        }
+    }
+
     /// The 'Direct' baseline with the same trunk.
     pub fn direct_tiny(n_objects: usize) -> Self {
         Self {
