@@ -114,6 +114,7 @@ fn run(o: &Options) -> Result<(), String> {
                 &k,
                 &EstimateOptions {
                     candidates: net.recommended_candidates(),
+                    box_depth: net.recommended_box_depth(),
                     ..EstimateOptions::default()
                 },
             )

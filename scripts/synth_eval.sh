@@ -5,7 +5,9 @@
 #   bash scripts/synth_eval.sh [WEIGHTS] [OUT_DIR]     (BB8=path/to/bb8 skips the build)
 # WEIGHTS defaults to the shipped assets/weights/bb8-lmo.safetensors, OUT_DIR to target/synth-eval.
 # env: SYNTH_SEED (default 991), SYNTH_COUNT (default 30 images), SYNTH_PER_IMAGE (default 4 objects),
-#      SYNTH_ARGS (more `bb8 synth` options for a new set, e.g. "--light-ambient 0.3,0.9").
+#      SYNTH_ARGS (more `bb8 synth` options for a new set, e.g. "--light-ambient 0.3,0.9"),
+#      EVAL_ARGS (more `bb8 eval` options for both runs, e.g. "--box-depth off"; the output files
+#      then carry a suffix made of them, e.g. NAME.box-depth-off.csv).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 weights=${1:-assets/weights/bb8-lmo.safetensors}
@@ -28,6 +30,10 @@ if [ ! -d "$ds" ]; then
   mv "$tmp" "$ds"
 fi
 name=$(basename "$weights" .safetensors)
-"$bb8" eval --dataset "$ds" --weights "$weights" --out "$out/$name.csv" | tee "$out/$name.txt"
+if [ -n "${EVAL_ARGS:-}" ]; then
+  name="$name.$(echo "$EVAL_ARGS" | tr -s ' ' '-' | tr -cd 'A-Za-z0-9.,_-' | sed 's/^-*//')"
+fi
+"$bb8" eval --dataset "$ds" --weights "$weights" --out "$out/$name.csv" ${EVAL_ARGS:-} \
+    | tee "$out/$name.txt"
 "$bb8" eval --dataset "$ds" --weights "$weights" --out "$out/$name.known_boxes.csv" --known-boxes \
-    | tee "$out/$name.known_boxes.txt"
+    ${EVAL_ARGS:-} | tee "$out/$name.known_boxes.txt"

@@ -16,6 +16,7 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
+use bb8_core::box_depth::{correct_depth, BoxDepth};
 use bb8_core::components::{
     label_components, largest_components, threshold, Component, Connectivity, GridSize,
     COARSE_CELL_PX, FINE_CELL_PX,
@@ -98,7 +99,8 @@ pub struct StageTimings {
     /// Window resampling and this object's share of the corner net, which
     /// runs once on the windows of all objects of the frame.
     pub corners_s: f64,
-    /// EPnP with refinement.
+    /// EPnP with refinement, and the depth step when asked
+    /// ([`EstimateOptions::box_depth`]).
     pub pnp_s: f64,
     /// Rendering candidate poses and scoring them for the verifier (zero
     /// with one candidate).
@@ -191,6 +193,13 @@ pub struct EstimateOptions {
     /// candidate at the place of another object's (each centre inside the
     /// other's box) is passed over. Default true.
     pub exclusive_places: bool,
+    /// The depth step after EPnP and refinement ([`bb8_core::box_depth`],
+    /// not in the paper): the estimate moved along its line of sight so that
+    /// its silhouette's box fits the located box (with segmentation, the box
+    /// with sub-cell edges from the fine mask's coverage scores; a known box
+    /// as given). Needs the object's mesh in the weights file unless
+    /// [`BoxDepth::Off`] (the default).
+    pub box_depth: BoxDepth,
 }
 
 impl Default for EstimateOptions {
@@ -202,6 +211,7 @@ impl Default for EstimateOptions {
             refine_kind: RefineKind::default(),
             candidates: 1,
             exclusive_places: true,
+            box_depth: BoxDepth::Off,
         }
     }
 }
@@ -322,6 +332,23 @@ impl Bb8 {
             RECOMMENDED_CANDIDATES
         } else {
             1
+        }
+    }
+
+    /// [`BoxDepth::Cover`] for a set with every object's mesh (the depth
+    /// step needs it), [`BoxDepth::Off`] (the paper's method) otherwise. On
+    /// held-out synthetic LM-O frames with the shipped set, `Cover` raised
+    /// the pooled AR_MSSD by 0.02 (segmentation) and 0.08 (known boxes) and
+    /// left AR_MSPD within ±0.007 (README, "Depth from the located box").
+    pub fn recommended_box_depth(&self) -> BoxDepth {
+        if self
+            .objects
+            .iter()
+            .all(|o| self.meshes.contains_key(&o.info.obj_id))
+        {
+            BoxDepth::Cover
+        } else {
+            BoxDepth::Off
         }
     }
 
@@ -450,7 +477,10 @@ impl Bb8 {
     ) -> Result<(StageTimings, BTreeMap<usize, Vec<Solved>>)> {
         if features {
             for &i in wanted {
-                self.mesh_of(self.objects[i].info.obj_id, "the candidate verifier")?;
+                self.mesh_of(
+                    self.objects[i].info.obj_id,
+                    "the candidate verifier renders",
+                )?;
             }
         }
         let mut shared = StageTimings::default();
@@ -464,6 +494,7 @@ impl Bb8 {
                         Located {
                             center_px: b.center(),
                             box_px: b,
+                            soft_box_px: b,
                             score: 1.0,
                             fine_s: 0.0,
                             rank: 0,
@@ -685,6 +716,13 @@ impl Bb8 {
         Ok(Located {
             center_px: comp.centroid_px(comp_grid, image.width, image.height)?,
             box_px: comp.box_px(comp_grid, image.width, image.height)?,
+            soft_box_px: comp.soft_box_px(
+                probs,
+                comp_labels,
+                comp_grid,
+                image.width,
+                image.height,
+            )?,
             score: (sum / comp.cell_count.max(1) as f32).clamp(0.0, 1.0),
             fine_s: 0.0,
             rank,
@@ -854,7 +892,7 @@ impl Bb8 {
             .as_ref()
             .ok_or_else(|| Error::input("internal: features of a candidate without a pose"))?;
         let obj_id = self.objects[s.p.i].info.obj_id;
-        let mesh = self.mesh_of(obj_id, "the candidate verifier")?;
+        let mesh = self.mesh_of(obj_id, "the candidate verifier renders")?;
         if s.p.mirrored {
             s.p.unmirror_window(image)?;
         }
@@ -905,6 +943,18 @@ impl Bb8 {
             p.t.refine_iterations = refined.iterations;
             p.t.refine = refined.timings;
         }
+        if opts.box_depth != BoxDepth::Off {
+            let t0 = Instant::now();
+            let mesh = self.mesh_of(obj.info.obj_id, "the box depth step projects")?;
+            refined.pose = correct_depth(
+                mesh.positions_mm(),
+                &refined.pose,
+                k,
+                &p.loc.soft_box_px,
+                opts.box_depth,
+            )?;
+            p.t.pnp_s += t0.elapsed().as_secs_f64();
+        }
         Ok(Estimate {
             obj_id: obj.info.obj_id,
             pose: refined.pose,
@@ -926,7 +976,7 @@ impl Bb8 {
         self.meshes.get(&obj_id).ok_or_else(|| {
             Error::input(format!(
                 "this weights file has no mesh for object {obj_id} (`mesh.{obj_id}.*`, format \
-                 1.1), which {needed_for} renders"
+                 1.1), which {needed_for}"
             ))
         })
     }
@@ -950,7 +1000,7 @@ impl Bb8 {
                 kind.net_key(obj_id)
             ))
         })?;
-        let mesh = self.mesh_of(obj_id, "the refiner")?;
+        let mesh = self.mesh_of(obj_id, "the refiner renders")?;
         Ok(RefineCtx {
             net,
             mesh,
@@ -1205,6 +1255,10 @@ fn same_place(a: &Located, b: &Located) -> bool {
 struct Located {
     center_px: Point2<f64>,
     box_px: Box2,
+    /// The box with sub-cell edges from the mask's coverage scores
+    /// ([`bb8_core::components::Component::soft_box_px`]; the known box
+    /// itself with known boxes): what the depth step fits.
+    soft_box_px: Box2,
     score: f32,
     fine_s: f64,
     /// Rank of its coarse component by size (0: the largest).
@@ -1262,17 +1316,19 @@ mod tests {
     fn candidate(i: usize, (u, v): (f64, f64), side: f64, rank: usize, p: f64) -> Solved {
         let center_px = Point2::new(u, v);
         let h = side / 2.0;
+        let b = Box2 {
+            u_min: u - h,
+            v_min: v - h,
+            u_max: u + h,
+            v_max: v + h,
+        };
         Solved {
             p: Prepared {
                 i,
                 loc: Located {
                     center_px,
-                    box_px: Box2 {
-                        u_min: u - h,
-                        v_min: v - h,
-                        u_max: u + h,
-                        v_max: v + h,
-                    },
+                    box_px: b,
+                    soft_box_px: b,
                     score: 0.5,
                     fine_s: 0.0,
                     rank,

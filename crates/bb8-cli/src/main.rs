@@ -10,6 +10,7 @@
 #![warn(missing_docs)]
 
 mod assets;
+mod box_depth;
 mod error;
 mod eval;
 mod eval_report;

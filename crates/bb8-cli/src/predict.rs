@@ -28,6 +28,7 @@ use bb8_data::viz::{draw_pose, ESTIMATE_BLUE};
 use clap::{ArgGroup, Args};
 use image::RgbImage;
 
+use crate::box_depth::BoxDepthArg;
 use crate::error::CliError;
 use crate::refine_kind::RefineKindArg;
 use crate::score::{parent_dir, write_file_atomically};
@@ -88,7 +89,7 @@ pub struct PredictArgs {
 }
 
 /// The pipeline options `bb8 predict` and `bb8 eval` share: candidate
-/// locations and refinement.
+/// locations, refinement and the depth step.
 #[derive(Debug, Clone, Copy, clap::Args)]
 pub struct EstimateArgs {
     /// Candidate locations per object, 1 to 8: 1 is the paper's rule (the largest segmented
@@ -110,11 +111,17 @@ pub struct EstimateArgs {
     /// Which refiner the iterations run
     #[arg(long, value_enum, default_value_t = RefineKindArg::Mask)]
     refine_kind: RefineKindArg,
+    /// Depth step after the pose net and refinement (not in the paper): move each estimate along
+    /// its line of sight until the box of its silhouette covers (`cover`: only nearer) or matches
+    /// (`match`) the located box; `off` keeps EPnP's depth (the paper's method). Default: cover
+    /// for a set that holds its objects' meshes, else off
+    #[arg(long, value_enum)]
+    box_depth: Option<BoxDepthArg>,
 }
 
 impl EstimateArgs {
-    /// `base` with the candidate count asked (or the set's recommendation),
-    /// the place rule and the refinement asked.
+    /// `base` with the candidate count and depth step asked (or the set's
+    /// recommendations), the place rule and the refinement asked.
     pub fn apply(&self, net: &Bb8, base: EstimateOptions) -> EstimateOptions {
         EstimateOptions {
             candidates: self
@@ -123,6 +130,9 @@ impl EstimateArgs {
             exclusive_places: !self.shared_places,
             refine_iterations: usize::from(self.refine),
             refine_kind: self.refine_kind.into(),
+            box_depth: self
+                .box_depth
+                .map_or_else(|| net.recommended_box_depth(), Into::into),
             ..base
         }
     }

@@ -152,6 +152,53 @@ fn refinement_moves_the_pose_and_is_timed() {
 }
 
 #[test]
+fn the_depth_step_moves_estimates_only_nearer_along_their_line_of_sight() {
+    // The shipped set on a real image: its estimates are often too far.
+    let shipped = repo().join("assets/weights/bb8-lmo.safetensors");
+    let run = |extra: &[&str]| -> Vec<(Value, Vec<f64>)> {
+        let img = dev_image("000102.png");
+        let a = [
+            &["predict"][..],
+            &inputs(s(&shipped), &img),
+            extra,
+            &["--json", "-"],
+        ]
+        .concat();
+        let o = bb8(&a);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+        v["images"][0]["estimates"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| {
+                let t = e["t_mm"].as_array().unwrap();
+                (
+                    e["R"].clone(),
+                    t.iter().map(|x| x.as_f64().unwrap()).collect(),
+                )
+            })
+            .collect()
+    };
+    let (off, cover) = (run(&["--box-depth", "off"]), run(&["--box-depth", "cover"]));
+    // A set with its meshes gets the depth step by default.
+    assert_eq!(run(&[]), cover);
+    assert!(!off.is_empty());
+    assert_eq!(off.len(), cover.len());
+    let mut moved = 0;
+    for ((ra, ta), (rb, tb)) in off.iter().zip(&cover) {
+        assert_eq!(ra, rb);
+        let s = ta[2] / tb[2];
+        assert!(s >= 1.0, "moved away: {ta:?} -> {tb:?}");
+        for i in 0..3 {
+            assert!((ta[i] - s * tb[i]).abs() < 1e-6 * ta[2], "{ta:?} -> {tb:?}");
+        }
+        moved += usize::from(s > 1.0);
+    }
+    assert!(moved > 0, "no estimate moved");
+}
+
+#[test]
 fn one_image_writes_json_and_an_overlay() {
     let dir = tmp("one");
     let (json, png) = (dir.join("poses.json"), dir.join("overlay.png"));
@@ -508,6 +555,10 @@ fn bad_inputs_are_one_line_errors() {
         (
             [&good[..], &["--refine-kind", "depth"]].concat(),
             "--refine-kind",
+        ),
+        (
+            [&good[..], &["--box-depth", "sideways"]].concat(),
+            "--box-depth",
         ),
     ] {
         fails(&dir, &args, needle, &keep);

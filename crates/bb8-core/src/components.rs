@@ -324,6 +324,100 @@ impl Component {
             v_max: (b.y_max + 1) as f64 * sy - 0.5,
         })
     }
+
+    /// A sub-cell box in pixels from the cells' coverage scores (`probs`,
+    /// one per grid cell, read as the fraction of the cell the object covers,
+    /// which is what the segmentation nets are trained to output): in each
+    /// row of the component, its first cell's left edge moves right by the
+    /// part of that cell left uncovered and left by the coverage of the cell
+    /// before it (not in the component), and likewise for the last cell, the
+    /// columns, top and bottom; the box is the outermost edges over all rows
+    /// and columns. Each edge is within one cell of [`Self::box_px`]'s.
+    ///
+    /// Errors: `probs` or `labels` not of the grid's size
+    /// ([`GeomError::LengthMismatch`]), a non-finite score, and as
+    /// [`Self::box_px`].
+    pub fn soft_box_px(
+        &self,
+        probs: &[f32],
+        labels: &[u32],
+        grid: GridSize,
+        image_w_px: usize,
+        image_h_px: usize,
+    ) -> Result<Box2, GeomError> {
+        let n = grid.cell_count()?;
+        if probs.len() != n || labels.len() != n {
+            return Err(GeomError::LengthMismatch {
+                obj: probs.len(),
+                img: labels.len(),
+            });
+        }
+        if probs.iter().any(|p| !p.is_finite()) {
+            return Err(GeomError::NonFinite);
+        }
+        let (sx, sy) = cell_scale(grid, image_w_px, image_h_px)?;
+        let at = |x: usize, y: usize| y * grid.width + x;
+        let cov = |i: usize| f64::from(probs[i]).clamp(0.0, 1.0);
+        let b = self.box_cells;
+        let inside = |i: usize| labels[i] == self.label;
+        let (mut lo_u, mut hi_u) = (f64::INFINITY, f64::NEG_INFINITY);
+        for y in b.y_min..=b.y_max {
+            let row = |x: usize| at(x, y);
+            if let Some((lo, hi)) = line_edges(
+                |x| inside(row(x)),
+                |x| cov(row(x)),
+                (b.x_min, b.x_max),
+                grid.width,
+            ) {
+                lo_u = lo_u.min(lo);
+                hi_u = hi_u.max(hi);
+            }
+        }
+        let (mut lo_v, mut hi_v) = (f64::INFINITY, f64::NEG_INFINITY);
+        for x in b.x_min..=b.x_max {
+            let col = |y: usize| at(x, y);
+            if let Some((lo, hi)) = line_edges(
+                |y| inside(col(y)),
+                |y| cov(col(y)),
+                (b.y_min, b.y_max),
+                grid.height,
+            ) {
+                lo_v = lo_v.min(lo);
+                hi_v = hi_v.max(hi);
+            }
+        }
+        if !(lo_u < hi_u && lo_v < hi_v) {
+            // No cell of the label (a component of another buffer), or a
+            // box that soft edges turned inside out: the hard box.
+            return self.box_px(grid, image_w_px, image_h_px);
+        }
+        Ok(Box2 {
+            u_min: lo_u * sx - 0.5,
+            v_min: lo_v * sy - 0.5,
+            u_max: hi_u * sx - 0.5,
+            v_max: hi_v * sy - 0.5,
+        })
+    }
+}
+
+/// The soft edges \[cells\] of one row or column of a component (see
+/// [`Component::soft_box_px`]): `inside(i)` and `cov(i)` for the line's
+/// cells `i` in `0..len`, searched within `span` (inclusive); `None` when no
+/// cell of the span is inside.
+fn line_edges(
+    inside: impl Fn(usize) -> bool,
+    cov: impl Fn(usize) -> f64,
+    span: (usize, usize),
+    len: usize,
+) -> Option<(f64, f64)> {
+    let first = (span.0..=span.1).find(|&i| inside(i))?;
+    let last = (span.0..=span.1).rev().find(|&i| inside(i))?;
+    let before = if first > 0 { cov(first - 1) } else { 0.0 };
+    let after = if last + 1 < len { cov(last + 1) } else { 0.0 };
+    Some((
+        first as f64 + (1.0 - cov(first)) - before,
+        last as f64 + cov(last) + after,
+    ))
 }
 
 /// The result of [`label_components`].
@@ -638,6 +732,45 @@ mod tests {
             b.centroid_px(FINE_GRID, 512, 384).unwrap(),
             Point2::new(27.5, 19.5)
         );
+    }
+
+    #[test]
+    fn the_soft_box_follows_the_coverage_of_the_edge_cells() {
+        // A 5×3 grid, 1 px cells; cells (1..=3, 1) form the component. The
+        // first covers 0.5, the last 1.0 with 0.25 over the line into (4, 1);
+        // (2, 0) above is 0.375 covered, (2, 2) below nothing.
+        let g = GridSize::new(5, 3);
+        let mut probs = [0.0f32; 15];
+        let mut labels = [0u32; 15];
+        for x in 1..=3 {
+            labels[5 + x] = 1;
+            probs[5 + x] = 1.0;
+        }
+        probs[6] = 0.5;
+        probs[9] = 0.25;
+        probs[2] = 0.375;
+        let c = Component {
+            label: 1,
+            cell_count: 3,
+            centroid_cells: Point2::new(2.0, 1.0),
+            box_cells: CellBox {
+                x_min: 1,
+                y_min: 1,
+                x_max: 3,
+                y_max: 1,
+            },
+        };
+        let hard = c.box_px(g, 5, 3).unwrap();
+        let soft = c.soft_box_px(&probs, &labels, g, 5, 3).unwrap();
+        assert_eq!((hard.u_min, hard.u_max), (0.5, 3.5));
+        assert_eq!((soft.u_min, soft.u_max), (1.0, 3.75));
+        // Columns 1 and 3 are fully covered and their neighbours empty; column
+        // 2 reaches 0.375 into the row above.
+        assert_eq!((soft.v_min, soft.v_max), (0.125, 1.5));
+        // Wrong sizes and non-finite scores are errors.
+        assert!(c.soft_box_px(&probs[..14], &labels, g, 5, 3).is_err());
+        probs[7] = f32::NAN;
+        assert!(c.soft_box_px(&probs, &labels, g, 5, 3).is_err());
     }
 
     #[test]

@@ -25,6 +25,7 @@
 extern crate std;
 
 pub mod bbox;
+pub mod box_depth;
 pub mod camera;
 pub mod components;
 pub mod epnp;
