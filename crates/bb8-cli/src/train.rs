@@ -271,12 +271,17 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
     )
     .map_err(w)?;
     for (k, r) in &outcome.reports {
+        // A net that took no step (kept as warm-started) has no loss to show.
+        let loss = if r.final_loss.is_finite() {
+            format!("{:.5}", r.final_loss)
+        } else {
+            "-".to_string()
+        };
         writeln!(
             out,
-            "{k:<18} {:>6} {:>9.1} {:>12.5}",
+            "{k:<18} {:>6} {:>9.1} {loss:>12}",
             r.steps_run + r.resumed_from,
             r.total_seconds,
-            r.final_loss
         )
         .map_err(w)?;
     }

@@ -128,6 +128,38 @@ fn table1_writes_direct_bb_and_the_symmetry_ablation() {
     ];
     args.extend(common);
     ok(&args);
+    // A run that keeps every warm-started net as it is shows no loss for them (not NaN).
+    let c = dir.join("c.safetensors");
+    let o = ok(&[
+        "train",
+        "--objects",
+        "10",
+        "--warm-start",
+        s(&b),
+        "--no-symmetry-handling",
+        "--coarse-net",
+        "wide",
+        "--corner-net",
+        "wide",
+        "--seg-steps",
+        "0",
+        "--corner-steps",
+        "0",
+        "--classifier-steps",
+        "0",
+        "--val-samples",
+        "2",
+        "--out",
+        s(&c),
+    ]);
+    let summary = String::from_utf8_lossy(&o.stdout);
+    assert!(!summary.contains("NaN"), "{summary}");
+    assert!(
+        summary
+            .lines()
+            .any(|l| l.starts_with("corners ") && l.trim_end().ends_with(" -")),
+        "{summary}"
+    );
     // `--coarse-net` and `--corner-net` pick the presets; the file records them and
     // loads with them.
     for (w, coarse, corners) in [
