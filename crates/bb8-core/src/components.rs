@@ -360,32 +360,30 @@ impl Component {
         let cov = |i: usize| f64::from(probs[i]).clamp(0.0, 1.0);
         let b = self.box_cells;
         let inside = |i: usize| labels[i] == self.label;
-        let (mut lo_u, mut hi_u) = (f64::INFINITY, f64::NEG_INFINITY);
-        for y in b.y_min..=b.y_max {
-            let row = |x: usize| at(x, y);
-            if let Some((lo, hi)) = line_edges(
-                |x| inside(row(x)),
-                |x| cov(row(x)),
-                (b.x_min, b.x_max),
-                grid.width,
-            ) {
-                lo_u = lo_u.min(lo);
-                hi_u = hi_u.max(hi);
-            }
-        }
-        let (mut lo_v, mut hi_v) = (f64::INFINITY, f64::NEG_INFINITY);
-        for x in b.x_min..=b.x_max {
-            let col = |y: usize| at(x, y);
-            if let Some((lo, hi)) = line_edges(
-                |y| inside(col(y)),
-                |y| cov(col(y)),
-                (b.y_min, b.y_max),
-                grid.height,
-            ) {
-                lo_v = lo_v.min(lo);
-                hi_v = hi_v.max(hi);
-            }
-        }
+        // The outermost soft edges over the lines (rows or columns) `lines`,
+        // whose cells `i` within `span` are `at(line, i)`.
+        let extent = |lines: core::ops::RangeInclusive<usize>,
+                      span: (usize, usize),
+                      len: usize,
+                      at: &dyn Fn(usize, usize) -> usize| {
+            lines
+                .filter_map(|l| line_edges(|i| inside(at(l, i)), |i| cov(at(l, i)), span, len))
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (a, b)| {
+                    (lo.min(a), hi.max(b))
+                })
+        };
+        let (lo_u, hi_u) = extent(
+            b.y_min..=b.y_max,
+            (b.x_min, b.x_max),
+            grid.width,
+            &|y, x| at(x, y),
+        );
+        let (lo_v, hi_v) = extent(
+            b.x_min..=b.x_max,
+            (b.y_min, b.y_max),
+            grid.height,
+            &|x, y| at(x, y),
+        );
         if !(lo_u < hi_u && lo_v < hi_v) {
             // No cell of the label (a component of another buffer), or a
             // box that soft edges turned inside out: the hard box.
