@@ -10,8 +10,15 @@
 //! `HEMI` (1 = upper hemisphere), `ROLL_DEG` (max in-plane roll, 180),
 //! `WIN` (window px, 64), `VAL` (held-out windows, 200), `SEED` (0).
 //!
+//! `RANGE=1` trains the range classifier (§3.3) of a symmetric object
+//! instead (unmirrored windows, the range label, cross-entropy; held-out
+//! accuracy reported), and `CLEAN=1` leaves out the occluders, so that a
+//! label the net cannot learn on clean windows is told apart from one that
+//! the clutter hides.
+//!
 //! ```text
 //! OBJ=1 STEPS=600 cargo run --release -p bb8-train --example corner_lab
+//! OBJ=10 RANGE=1 CLEAN=1 STEPS=2000 POOL=4000 cargo run --release -p bb8-train --example corner_lab
 //! ```
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -28,7 +35,7 @@ use bb8_data::synth::{
 };
 use bb8_train::batches::corner_targets;
 use bb8_train::init::kaiming_init;
-use bb8_train::losses::corner_loss;
+use bb8_train::losses::{corner_loss, range_cross_entropy};
 use bb8_train::optim::{AdamW, AdamWParams, CosineSchedule};
 use candle_core::{Device, Module, Tensor};
 use candle_nn::{VarBuilder, VarMap};
@@ -44,17 +51,25 @@ struct Sample {
     planes: Vec<f32>,
     target: [f32; 16],
     scale: f64,
+    /// The range label (`RANGE=1`).
+    range: u32,
 }
 
-fn sample(gen: &SceneGenerator, seed: u64, i: u64, spec: &InputSpec) -> Sample {
+fn sample(gen: &SceneGenerator, seed: u64, i: u64, spec: &InputSpec, range: bool) -> Sample {
     let mut j = i;
     loop {
-        if let Ok(s) = gen.window(seed, j, 0) {
+        let s = if range {
+            gen.classifier_window(seed, j, 0)
+        } else {
+            gen.window(seed, j, 0)
+        };
+        if let Ok(s) = s {
             let px = s.window.size_px;
             return Sample {
                 planes: rgb8_to_planes(&s.rgb, px, px, spec).unwrap(),
                 target: corner_targets(&s),
                 scale: s.window.scale,
+                range: u32::from(s.range.index()),
             };
         }
         j += 1 << 40;
@@ -72,12 +87,17 @@ fn main() {
     let win: usize = env("WIN", 64);
     let val: u64 = env("VAL", 200);
     let seed: u64 = env("SEED", 0);
+    let range = env("RANGE", 0u32) == 1;
 
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets");
     let models = root.join("lmo/models");
     let objects = load_bop_objects(&models, Some(&[obj])).unwrap();
     let bg = BackgroundBank::load_dir(&root.join("backgrounds")).unwrap();
-    let occ = default_occluders(&root, &models, &[obj]).unwrap();
+    let occ = if env("CLEAN", 0u32) == 1 {
+        Vec::new()
+    } else {
+        default_occluders(&root, &models, &[obj]).unwrap()
+    };
     let sphere = if hemi == 1 {
         ViewSphere::UpperHemisphere
     } else {
@@ -98,10 +118,10 @@ fn main() {
 
     let t0 = Instant::now();
     let pool_samples: Vec<Sample> = (0..pool as u64)
-        .map(|i| sample(&gen, seed, i, &spec))
+        .map(|i| sample(&gen, seed, i, &spec, range))
         .collect();
     let val_samples: Vec<Sample> = (0..val)
-        .map(|i| sample(&gen, seed.wrapping_add(0x5eed_0001), i, &spec))
+        .map(|i| sample(&gen, seed.wrapping_add(0x5eed_0001), i, &spec, range))
         .collect();
     eprintln!(
         "rendered {} + {} windows in {:.1} s",
@@ -135,7 +155,11 @@ fn main() {
     let dev = Device::Cpu;
     let ncfg = WindowNetConfig {
         input_px: win,
-        ..WindowNetConfig::corners_tiny(1)
+        ..if range {
+            WindowNetConfig::classifier_tiny(2)
+        } else {
+            WindowNetConfig::corners_tiny(1)
+        }
     };
     let vb = VarBuilder::from_varmap(&vm, candle_core::DType::F32, &dev);
     let net = if env("NORM", 0u32) == 1 {
@@ -177,10 +201,36 @@ fn main() {
             x.extend_from_slice(&pool_samples[i].planes);
             t.extend_from_slice(&pool_samples[i].target);
         }
+        let labels: Vec<u32> = idx.iter().map(|&i| pool_samples[i].range).collect();
         (
             Tensor::from_vec(x, (idx.len(), 3, win, win), &dev).unwrap(),
-            Tensor::from_vec(t, (idx.len(), 16), &dev).unwrap(),
+            if range {
+                Tensor::from_vec(labels, idx.len(), &dev).unwrap()
+            } else {
+                Tensor::from_vec(t, (idx.len(), 16), &dev).unwrap()
+            },
         )
+    };
+    // Range mode: (cross-entropy, share of r2 labels, accuracy).
+    let evaluate_range = |net: &LabNet| -> (f64, f64, f64) {
+        let (mut ce, mut r2, mut ok) = (0.0, 0.0, 0usize);
+        for chunk in val_samples.chunks(50) {
+            let mut x = Vec::new();
+            for s in chunk {
+                x.extend_from_slice(&s.planes);
+            }
+            let x = Tensor::from_vec(x, (chunk.len(), 3, win, win), &dev).unwrap();
+            for (s, o) in chunk.iter().zip(net.fwd(&x, false)) {
+                let (a, b) = (f64::from(o[0]), f64::from(o[1]));
+                let m = a.max(b);
+                let lse = m + ((a - m).exp() + (b - m).exp()).ln();
+                ce += lse - if s.range == 0 { a } else { b };
+                r2 += f64::from(s.range);
+                ok += usize::from((b > a) == (s.range == 1));
+            }
+        }
+        let n = val_samples.len() as f64;
+        (ce / n, r2 / n, ok as f64 / n)
     };
     let evaluate = |net: &LabNet| -> (f64, f64, f64) {
         let mut loss = 0.0;
@@ -219,7 +269,11 @@ fn main() {
             .collect();
         let (x, t) = make(&idx);
         opt.params.lr = sched.lr(step);
-        let l = corner_loss(&net.fwd_t(&x), &t).unwrap();
+        let l = if range {
+            range_cross_entropy(&net.fwd_t(&x), &t).unwrap()
+        } else {
+            corner_loss(&net.fwd_t(&x), &t).unwrap()
+        };
         let v = l.to_scalar::<f32>().unwrap() as f64;
         ema = if ema.is_nan() {
             v
@@ -227,7 +281,18 @@ fn main() {
             0.95 * ema + 0.05 * v
         };
         opt.step(&l.backward().unwrap()).unwrap();
-        if (step + 1) % 100 == 0 || step + 1 == steps {
+        if range && ((step + 1) % 100 == 0 || step + 1 == steps) {
+            let (ce, r2, acc) = evaluate_range(&net);
+            eprintln!(
+                "step {:>5}  train {:.4}  val ce {:.4}  val accuracy {:.1}% (r2 share {:.1}%)  {:.2} s/step",
+                step + 1,
+                ema,
+                ce,
+                100.0 * acc,
+                100.0 * r2,
+                t1.elapsed().as_secs_f64() / (step + 1) as f64
+            );
+        } else if (step + 1) % 100 == 0 || step + 1 == steps {
             let (vl, ve, v5) = evaluate(&net);
             eprintln!(
                 "step {:>5}  train {:.4}  val {:.4}  mean err {:.1} img px  proj5 {:.1}%  {:.2} s/step",
