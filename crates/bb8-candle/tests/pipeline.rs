@@ -185,6 +185,43 @@ fn refinement_without_a_mesh_or_beyond_the_limit_is_an_error() {
     assert!(err.contains("at most"), "{err}");
 }
 
+#[test]
+fn the_depth_step_needs_a_mesh_and_is_recommended_only_with_one() {
+    use bb8_candle::bb8_core::box_depth::BoxDepth;
+    let rgb = image();
+    let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
+    let old = Bb8::from_file(&fixture("valid_v1_0_no_mesh.safetensors")).unwrap();
+    assert_eq!(old.recommended_box_depth(), BoxDepth::Off);
+    assert_eq!(bb8().recommended_box_depth(), BoxDepth::Cover);
+    let opts = EstimateOptions {
+        known_boxes: Some(known_box()),
+        box_depth: BoxDepth::Cover,
+        ..Default::default()
+    };
+    let err = old.estimate(&img, &k(), &opts).unwrap_err().to_string();
+    assert!(
+        err.contains("no mesh for object 7") && err.contains("the box depth step"),
+        "{err}"
+    );
+    // With its mesh, the step keeps each estimate's rotation and moves it
+    // only nearer, along its line of sight.
+    let off = EstimateOptions {
+        box_depth: BoxDepth::Off,
+        ..opts.clone()
+    };
+    let (a, b) = (
+        bb8().estimate(&img, &k(), &off).unwrap(),
+        bb8().estimate(&img, &k(), &opts).unwrap(),
+    );
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.pose.cam_r_obj, y.pose.cam_r_obj);
+        let s = x.pose.cam_t_obj.z / y.pose.cam_t_obj.z;
+        assert!(s >= 1.0);
+        assert!((x.pose.cam_t_obj - y.pose.cam_t_obj * s).norm() < 1e-9 * x.pose.cam_t_obj.z);
+    }
+}
+
 /// The fixture box (20 × 40 × 10 mm) 400 mm in front of the camera, its
 /// −z face towards it, centred in a 16 px window: the mask channel must be
 /// +1 on the near face's projection and −1 around it, and the colour
