@@ -363,6 +363,8 @@ fn bad_inputs_are_one_line_errors() {
     let good = inputs(&w, &img);
     let shipped = repo().join("assets/weights/bb8-lmo.safetensors");
     let no_refiners = inputs(s(&shipped), &img);
+    let old_format = fixtures.join("valid_v1_0_no_mesh.safetensors");
+    let no_mesh = inputs(s(&old_format), &img);
     for (args, needle) in [
         (
             vec![
@@ -559,6 +561,10 @@ fn bad_inputs_are_one_line_errors() {
         (
             [&good[..], &["--box-depth", "sideways"]].concat(),
             "--box-depth",
+        ),
+        (
+            [&no_mesh[..], &["--box-depth", "cover", "--json", j]].concat(),
+            "no mesh for object 7",
         ),
     ] {
         fails(&dir, &args, needle, &keep);
