@@ -134,25 +134,34 @@ impl Box2 {
     /// The tight box of a non-empty point slice \[px\]. Errors on an empty slice
     /// or a non-finite point.
     pub fn from_points(uv: &[Point2<f64>]) -> Result<Self, GeomError> {
-        let first = uv
-            .first()
-            .ok_or(GeomError::TooFewPoints { needed: 1, got: 0 })?;
-        let mut b = Self {
-            u_min: first.x,
-            v_min: first.y,
-            u_max: first.x,
-            v_max: first.y,
-        };
+        let mut b: Option<Self> = None;
         for p in uv {
-            if !(p.x.is_finite() && p.y.is_finite()) {
-                return Err(GeomError::NonFinite);
-            }
-            b.u_min = b.u_min.min(p.x);
-            b.v_min = b.v_min.min(p.y);
-            b.u_max = b.u_max.max(p.x);
-            b.v_max = b.v_max.max(p.y);
+            b = Some(Self::grown(b, p)?);
         }
-        Ok(b)
+        b.ok_or(GeomError::TooFewPoints { needed: 1, got: 0 })
+    }
+
+    /// `b` grown to hold `p` \[px\] (the box of `p` alone for `None`), for
+    /// building a box point by point without a buffer. Errors:
+    /// [`GeomError::NonFinite`] for a non-finite point.
+    pub fn grown(b: Option<Self>, p: &Point2<f64>) -> Result<Self, GeomError> {
+        if !(p.x.is_finite() && p.y.is_finite()) {
+            return Err(GeomError::NonFinite);
+        }
+        Ok(match b {
+            None => Self {
+                u_min: p.x,
+                v_min: p.y,
+                u_max: p.x,
+                v_max: p.y,
+            },
+            Some(b) => Self {
+                u_min: b.u_min.min(p.x),
+                v_min: b.v_min.min(p.y),
+                u_max: b.u_max.max(p.x),
+                v_max: b.v_max.max(p.y),
+            },
+        })
     }
 
     /// Width \[px\].

@@ -60,27 +60,9 @@ pub fn silhouette_box_px(
     k: &Intrinsics,
 ) -> Result<Box2, GeomError> {
     k.validate()?;
-    let mut b: Option<Box2> = None;
+    let mut b = None;
     for p in vertices_mm {
-        let q = k.project(&pose.transform_point(p))?;
-        if !(q.x.is_finite() && q.y.is_finite()) {
-            return Err(GeomError::NonFinite);
-        }
-        let nb = match b {
-            None => Box2 {
-                u_min: q.x,
-                v_min: q.y,
-                u_max: q.x,
-                v_max: q.y,
-            },
-            Some(b) => Box2 {
-                u_min: b.u_min.min(q.x),
-                v_min: b.v_min.min(q.y),
-                u_max: b.u_max.max(q.x),
-                v_max: b.v_max.max(q.y),
-            },
-        };
-        b = Some(nb);
+        b = Some(Box2::grown(b, &k.project(&pose.transform_point(p))?)?);
     }
     b.ok_or(GeomError::TooFewPoints { needed: 1, got: 0 })
 }

@@ -212,22 +212,28 @@ fn main() {
         )
     };
     // Range mode: (cross-entropy, share of r2 labels, accuracy).
-    let evaluate_range = |net: &LabNet| -> (f64, f64, f64) {
-        let (mut ce, mut r2, mut ok) = (0.0, 0.0, 0usize);
+    // The net's outputs on the held-out windows, in their order (50 at a time).
+    let val_outputs = |net: &LabNet| -> Vec<Vec<f32>> {
+        let mut out = Vec::with_capacity(val_samples.len());
         for chunk in val_samples.chunks(50) {
             let mut x = Vec::new();
             for s in chunk {
                 x.extend_from_slice(&s.planes);
             }
             let x = Tensor::from_vec(x, (chunk.len(), 3, win, win), &dev).unwrap();
-            for (s, o) in chunk.iter().zip(net.fwd(&x, false)) {
-                let (a, b) = (f64::from(o[0]), f64::from(o[1]));
-                let m = a.max(b);
-                let lse = m + ((a - m).exp() + (b - m).exp()).ln();
-                ce += lse - if s.range == 0 { a } else { b };
-                r2 += f64::from(s.range);
-                ok += usize::from((b > a) == (s.range == 1));
-            }
+            out.extend(net.fwd(&x, false));
+        }
+        out
+    };
+    let evaluate_range = |net: &LabNet| -> (f64, f64, f64) {
+        let (mut ce, mut r2, mut ok) = (0.0, 0.0, 0usize);
+        for (s, o) in val_samples.iter().zip(val_outputs(net)) {
+            let (a, b) = (f64::from(o[0]), f64::from(o[1]));
+            let m = a.max(b);
+            let lse = m + ((a - m).exp() + (b - m).exp()).ln();
+            ce += lse - if s.range == 0 { a } else { b };
+            r2 += f64::from(s.range);
+            ok += usize::from((b > a) == (s.range == 1));
         }
         let n = val_samples.len() as f64;
         (ce / n, r2 / n, ok as f64 / n)
@@ -236,27 +242,19 @@ fn main() {
         let mut loss = 0.0;
         let mut err_px = 0.0;
         let mut ok = 0usize;
-        for chunk in val_samples.chunks(50) {
-            let mut x = Vec::new();
-            for s in chunk {
-                x.extend_from_slice(&s.planes);
+        for (s, o) in val_samples.iter().zip(val_outputs(net)) {
+            let mut e_img = 0.0;
+            for c in 0..8 {
+                let du = denormalise(o[2 * c], win) - denormalise(s.target[2 * c], win);
+                let dv = denormalise(o[2 * c + 1], win) - denormalise(s.target[2 * c + 1], win);
+                loss += f64::from(
+                    (o[2 * c] - s.target[2 * c]).powi(2)
+                        + (o[2 * c + 1] - s.target[2 * c + 1]).powi(2),
+                ) / 8.0;
+                e_img += (du * du + dv * dv).sqrt() / s.scale / 8.0;
             }
-            let x = Tensor::from_vec(x, (chunk.len(), 3, win, win), &dev).unwrap();
-            let out = net.fwd(&x, false);
-            for (s, o) in chunk.iter().zip(out) {
-                let mut e_img = 0.0;
-                for c in 0..8 {
-                    let du = denormalise(o[2 * c], win) - denormalise(s.target[2 * c], win);
-                    let dv = denormalise(o[2 * c + 1], win) - denormalise(s.target[2 * c + 1], win);
-                    loss += f64::from(
-                        (o[2 * c] - s.target[2 * c]).powi(2)
-                            + (o[2 * c + 1] - s.target[2 * c + 1]).powi(2),
-                    ) / 8.0;
-                    e_img += (du * du + dv * dv).sqrt() / s.scale / 8.0;
-                }
-                err_px += e_img;
-                ok += usize::from(e_img < 5.0);
-            }
+            err_px += e_img;
+            ok += usize::from(e_img < 5.0);
         }
         let n = val_samples.len() as f64;
         (loss / n, err_px / n, ok as f64 / n)
