@@ -115,6 +115,7 @@ fn run(o: &Options) -> Result<(), String> {
                 &EstimateOptions {
                     candidates: net.recommended_candidates(),
                     box_depth: net.recommended_box_depth(),
+                    range_choice: net.recommended_range_choice(),
                     ..EstimateOptions::default()
                 },
             )

@@ -36,6 +36,7 @@ pub mod nets;
 pub mod ops;
 pub mod pipeline;
 pub mod preprocess;
+pub mod range_choice;
 pub mod refine;
 mod simd;
 pub mod verify;

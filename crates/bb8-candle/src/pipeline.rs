@@ -5,6 +5,8 @@
 //!       ─► fine f² on the active cells' region ─► τ₂ ─► largest component (64×48)
 //!       ─► centroid, box ─► window W ─► [classifier k: range, mirror W]
 //!       ─► corner net g ─► [un-mirror] ─► EPnP + refinement ─► [π for r3/r4]
+//!          (or, RangeChoice::Verifier: W and its mirror both through g and
+//!          EPnP, the verifier keeps one; crate::range_choice)
 //!       ─► [N × (render the pose ─► refiner h ─► corners += Δ ─► EPnP)]
 //! ```
 //!
@@ -28,11 +30,12 @@ use bb8_core::window::Window;
 use bb8_core::{
     epnp_corners, Box2, Corners2, Corners3, EpnpConfig, Intrinsics, ObjToCam, Symmetry,
 };
-use candle_core::{Device, Module, Tensor, D};
+use candle_core::{Device, Module, Tensor};
 
 use crate::mesh::ObjectMesh;
 use crate::nets::{SegNet, WindowNet};
 use crate::preprocess::{resize_to_tensor, rgb8_to_planes, rgb8_to_tensor, ImageRgb8};
+use crate::range_choice::{best_range, most_probable, ranges_with_mirroring, RangeChoice};
 use crate::refine::{
     RefineCtx, RefineKind, RefineTiming, Refined, RenderScratch, MAX_REFINE_ITERATIONS,
 };
@@ -200,6 +203,11 @@ pub struct EstimateOptions {
     /// as given). Needs the object's mesh in the weights file unless
     /// [`BoxDepth::Off`] (the default).
     pub box_depth: BoxDepth,
+    /// How a symmetric object's pose range is picked ([`RangeChoice`]):
+    /// the set's classifier (the paper's rule, the default), or both
+    /// mirrorings posed and the candidate verifier's choice (needs the
+    /// verifier and the object's mesh).
+    pub range_choice: RangeChoice,
 }
 
 impl Default for EstimateOptions {
@@ -212,6 +220,7 @@ impl Default for EstimateOptions {
             candidates: 1,
             exclusive_places: true,
             box_depth: BoxDepth::Off,
+            range_choice: RangeChoice::Classifier,
         }
     }
 }
@@ -352,6 +361,20 @@ impl Bb8 {
         }
     }
 
+    /// [`RangeChoice::Verifier`] for a set with a candidate verifier (a set
+    /// holds one only with every object's mesh), else
+    /// [`RangeChoice::Classifier`] (the paper's rule). On held-out synthetic
+    /// LM-O frames with the shipped set, the verifier's choice raised the
+    /// pooled AR_MSPD by 0.003–0.020 and AR_MSSD by 0.003–0.017 in all four
+    /// runs ([`crate::range_choice`]).
+    pub fn recommended_range_choice(&self) -> RangeChoice {
+        if self.meta.verifier.is_some() {
+            RangeChoice::Verifier
+        } else {
+            RangeChoice::Classifier
+        }
+    }
+
     /// Estimates the poses of the visible objects in `image` taken with
     /// intrinsics `k`. Objects that are not found are absent from the result.
     pub fn estimate(
@@ -483,6 +506,21 @@ impl Bb8 {
                 )?;
             }
         }
+        if opts.range_choice == RangeChoice::Verifier {
+            for &i in wanted {
+                let obj = &self.objects[i];
+                if obj.symmetry == Symmetry::None {
+                    continue;
+                }
+                if self.meta.verifier.is_none() {
+                    return Err(Error::input(
+                        "the verifier's range choice asked, but this weights set has no candidate \
+                         verifier (`bb8 fit-verifier` fits one on synthetic frames)",
+                    ));
+                }
+                self.mesh_of(obj.info.obj_id, "the verifier's range choice renders")?;
+            }
+        }
         let mut shared = StageTimings::default();
         let located: Vec<(usize, Located)> = match &opts.known_boxes {
             Some(boxes) => wanted
@@ -504,17 +542,27 @@ impl Bb8 {
                 .collect(),
             None => self.locate(image, wanted, opts.candidates, &mut shared)?,
         };
-        let mut prepared = map_objects(&located, |&(i, loc)| {
+        let groups = map_objects(&located, |&(i, loc)| {
             let mut t = shared;
             t.fine_s = loc.fine_s;
-            self.prepare(image, i, loc, t)
+            self.prepare(image, i, loc, t, opts.range_choice)
         })?;
+        let sizes: Vec<usize> = groups.iter().map(Vec::len).collect();
+        let mut prepared: Vec<Prepared> = groups.into_iter().flatten().collect();
         let rows = self.corner_rows(&mut prepared)?;
         let mut by_object: BTreeMap<usize, Vec<Solved>> = BTreeMap::new();
         let mut scratch = AgreementScratch::default();
-        for (p, row) in prepared.into_iter().zip(&rows) {
-            let mut s = self.solve(k, p, row)?;
-            if features && s.pose.is_some() {
+        let mut hypotheses = prepared.into_iter().zip(&rows);
+        for n in sizes {
+            let group = hypotheses
+                .by_ref()
+                .take(n)
+                .map(|(p, row)| self.solve(k, p, row))
+                .collect::<Result<Vec<_>>>()?;
+            let Some(mut s) = self.keep_most_probable(image, k, group, &mut scratch)? else {
+                continue;
+            };
+            if features && s.pose.is_some() && s.features.is_none() {
                 let t0 = Instant::now();
                 s.features = Some(self.features(image, k, &mut s, &mut scratch)?);
                 s.p.t.verify_s = t0.elapsed().as_secs_f64();
@@ -729,25 +777,34 @@ impl Bb8 {
         })
     }
 
-    /// The window of object `i` (paper §3.2), its pose range from the
-    /// classifier and the window pixels for the corner net, mirrored when the
-    /// range says so (§3.3).
+    /// The window of object `i` (paper §3.2) and its pose-range hypotheses
+    /// (§3.3), each with the window pixels for the corner net, mirrored when
+    /// its range says so: one hypothesis, the classifier's range (or none
+    /// without a classifier), or with [`RangeChoice::Verifier`] for a
+    /// symmetric object one unmirrored and one mirrored
+    /// ([`crate::range_choice`]).
     fn prepare(
         &self,
         image: &ImageRgb8<'_>,
         i: usize,
         loc: Located,
         mut t: StageTimings,
-    ) -> Result<Prepared> {
+        choice: RangeChoice,
+    ) -> Result<Vec<Prepared>> {
         let obj = &self.objects[i];
         let rule = self.meta.window_rule;
         let side = rule.margin * loc.box_px.width().max(loc.box_px.height()).max(1.0);
         let window = Window::centered(&loc.center_px, side, rule.size_px)?;
         let s = rule.size_px;
+        let symmetric = obj.symmetry != Symmetry::None;
+        let n_ranges = obj.symmetry.num_ranges();
+        let both = symmetric && choice == RangeChoice::Verifier;
         let mut win_rgb = vec![0u8; s * s * 3];
         let t0 = Instant::now();
-        let range = match self.classifiers.get(&obj.info.obj_id) {
-            Some(k_net) if obj.symmetry != Symmetry::None => {
+        // The classifier runs for its own rule, and for the π shift that
+        // the verifier cannot see (four ranges: the same window).
+        let logits = match self.classifiers.get(&obj.info.obj_id) {
+            Some(k_net) if symmetric && (!both || n_ranges >= 4) => {
                 resample_rgb8(
                     image.data,
                     image.width,
@@ -756,32 +813,58 @@ impl Bb8 {
                     &mut win_rgb,
                 )?;
                 let logits = k_net.forward(&rgb8_to_tensor(&win_rgb, s, s, &self.meta.input)?)?;
-                let r = logits.argmax(D::Minus1)?.squeeze(0)?.to_scalar::<u32>()?;
-                Some(PoseRange::from_index(r as u8)?)
+                Some(logits.squeeze(0)?.to_vec1::<f32>()?)
             }
             _ => None,
         };
-        t.classifier_s = t0.elapsed().as_secs_f64();
-        let t1 = Instant::now();
-        let mirrored = range.is_some_and(PoseRange::mirrored);
-        resample_rgb8(
-            image.data,
-            image.width,
-            image.height,
-            &window.resample_spec(mirrored),
-            &mut win_rgb,
-        )?;
-        t.corners_s = t1.elapsed().as_secs_f64();
-        Ok(Prepared {
-            i,
-            loc,
-            window,
-            range,
-            mirrored,
-            win_rgb,
-            image_wh: (image.width, image.height),
-            t,
-        })
+        let ranges: Vec<Option<PoseRange>> = if both {
+            [false, true]
+                .map(|m| {
+                    Some(best_range(
+                        ranges_with_mirroring(n_ranges, m),
+                        logits.as_deref(),
+                    ))
+                })
+                .to_vec()
+        } else {
+            let argmax = logits
+                .as_deref()
+                .map(|l| (0..l.len()).fold(0, |b, c| if l[c] > l[b] { c } else { b }));
+            vec![argmax.map(|r| PoseRange::from_index(r as u8)).transpose()?]
+        };
+        // Only the classifier's own work is its stage's time.
+        t.classifier_s = if logits.is_some() {
+            t0.elapsed().as_secs_f64()
+        } else {
+            0.0
+        };
+        let mut out = Vec::with_capacity(ranges.len());
+        for range in ranges {
+            let t1 = Instant::now();
+            let mirrored = range.is_some_and(PoseRange::mirrored);
+            resample_rgb8(
+                image.data,
+                image.width,
+                image.height,
+                &window.resample_spec(mirrored),
+                &mut win_rgb,
+            )?;
+            let mut own = t;
+            own.corners_s = t1.elapsed().as_secs_f64();
+            out.push(Prepared {
+                i,
+                loc,
+                window,
+                range,
+                mirrored,
+                win_rgb: win_rgb.clone(),
+                image_wh: (image.width, image.height),
+                t: own,
+            });
+            // The classifier's time is charged once.
+            t.classifier_s = 0.0;
+        }
+        Ok(out)
     }
 
     /// The corner net g (Eq. 4) once on the windows of every prepared object
@@ -875,6 +958,52 @@ impl Bb8 {
             features: None,
             verification: None,
         })
+    }
+
+    /// The range hypothesis to keep among those of one location
+    /// ([`Bb8::prepare`]): the only one, or with [`RangeChoice::Verifier`]
+    /// the one the candidate verifier finds most probable (the first when
+    /// none has a pose), with its features, charged with every hypothesis's
+    /// time. `None` for an empty group.
+    fn keep_most_probable(
+        &self,
+        image: &ImageRgb8<'_>,
+        k: &Intrinsics,
+        mut group: Vec<Solved>,
+        scratch: &mut AgreementScratch,
+    ) -> Result<Option<Solved>> {
+        if group.len() <= 1 {
+            return Ok(group.pop());
+        }
+        let verifier = self.meta.verifier.as_ref().ok_or_else(|| {
+            Error::input("internal: range hypotheses to compare without a candidate verifier")
+        })?;
+        let mut p = Vec::with_capacity(group.len());
+        for s in &mut group {
+            if s.pose.is_none() {
+                p.push(None);
+                continue;
+            }
+            let t0 = Instant::now();
+            let f = self.features(image, k, s, scratch)?;
+            s.p.t.verify_s = t0.elapsed().as_secs_f64();
+            p.push(Some(verifier.probability(&f)));
+            s.features = Some(f);
+        }
+        let keep = most_probable(&p).unwrap_or(0);
+        let mut t = StageTimings::default();
+        for s in &group {
+            t.classifier_s += s.p.t.classifier_s;
+            t.corners_s += s.p.t.corners_s;
+            t.pnp_s += s.p.t.pnp_s;
+            t.verify_s += s.p.t.verify_s;
+        }
+        let mut kept = group.swap_remove(keep);
+        kept.p.t.classifier_s = t.classifier_s;
+        kept.p.t.corners_s = t.corners_s;
+        kept.p.t.pnp_s = t.pnp_s;
+        kept.p.t.verify_s = t.verify_s;
+        Ok(Some(kept))
     }
 
     /// The verifier features of a solved candidate (with a pose): its

@@ -429,3 +429,77 @@ fn the_verifier_keeps_the_most_probable_candidate() {
         est.iter().map(key).collect::<Vec<_>>()
     );
 }
+
+/// The verifier's range choice poses a symmetric object's window and its
+/// mirror image and keeps the pose the candidate verifier finds more
+/// probable: never less probable than the classifier's pick, the same pose
+/// when both pick the same range. It needs the verifier (which needs the
+/// meshes).
+#[test]
+fn the_verifier_range_choice_keeps_the_more_probable_mirroring() {
+    use bb8_candle::bb8_core::symmetry::PoseRange;
+    use bb8_candle::range_choice::RangeChoice;
+    let net = Bb8::from_file(&fixture("valid_verifier.safetensors")).unwrap();
+    let v = net.verifier().unwrap().clone();
+    assert_eq!(net.recommended_range_choice(), RangeChoice::Verifier);
+    assert_eq!(bb8().recommended_range_choice(), RangeChoice::Classifier);
+    let rgb = image();
+    let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
+    let mut compared = 0;
+    for (du, dv) in [(0.0, 0.0), (-150.0, -90.0), (120.0, 60.0), (-40.0, 150.0)] {
+        let b = known_box()[&7];
+        let boxes: BTreeMap<u32, Box2> = [(
+            7,
+            Box2 {
+                u_min: b.u_min + du,
+                v_min: b.v_min + dv,
+                u_max: b.u_max + du,
+                v_max: b.v_max + dv,
+            },
+        )]
+        .into();
+        let cls = EstimateOptions {
+            known_boxes: Some(boxes),
+            ..Default::default()
+        };
+        let ver = EstimateOptions {
+            range_choice: RangeChoice::Verifier,
+            ..cls.clone()
+        };
+        let (c, w) = (
+            net.candidate_poses(&img, &k(), &cls).unwrap(),
+            net.candidate_poses(&img, &k(), &ver).unwrap(),
+        );
+        let e = net.estimate(&img, &k(), &ver).unwrap();
+        assert_eq!(w.len(), e.len());
+        for (w, e) in w.iter().zip(&e) {
+            assert_eq!(w.pose, e.pose);
+            assert!(matches!(e.range, Some(PoseRange::R1 | PoseRange::R2)));
+            // The classifier does not run for a two-range object.
+            assert_eq!(e.timings.classifier_s, 0.0);
+        }
+        let (Some(c), Some(w), Some(ce)) = (
+            c.first(),
+            w.first(),
+            net.estimate(&img, &k(), &cls).unwrap().first().cloned(),
+        ) else {
+            continue;
+        };
+        compared += 1;
+        assert!(v.probability(&w.features) >= v.probability(&c.features));
+        if e[0].range == ce.range {
+            assert_eq!(w.pose, c.pose);
+        }
+    }
+    assert!(
+        compared >= 1,
+        "no pose at all: the test would check nothing"
+    );
+    let ver = EstimateOptions {
+        known_boxes: Some(known_box()),
+        range_choice: RangeChoice::Verifier,
+        ..Default::default()
+    };
+    let err = bb8().estimate(&img, &k(), &ver).unwrap_err().to_string();
+    assert!(err.contains("no candidate verifier"), "{err}");
+}

@@ -19,6 +19,7 @@ mod fit_verifier;
 mod light;
 mod overlay;
 mod predict;
+mod range_choice;
 mod refine_kind;
 mod score;
 mod synth;

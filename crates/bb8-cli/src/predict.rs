@@ -30,6 +30,7 @@ use image::RgbImage;
 
 use crate::box_depth::BoxDepthArg;
 use crate::error::CliError;
+use crate::range_choice::RangeChoiceArg;
 use crate::refine_kind::RefineKindArg;
 use crate::score::{parent_dir, write_file_atomically};
 
@@ -89,7 +90,7 @@ pub struct PredictArgs {
 }
 
 /// The pipeline options `bb8 predict` and `bb8 eval` share: candidate
-/// locations, refinement and the depth step.
+/// locations, refinement, the depth step and the range choice.
 #[derive(Debug, Clone, Copy, clap::Args)]
 pub struct EstimateArgs {
     /// Candidate locations per object, 1 to 8: 1 is the paper's rule (the largest segmented
@@ -117,11 +118,18 @@ pub struct EstimateArgs {
     /// for a set that holds its objects' meshes, else off
     #[arg(long, value_enum)]
     box_depth: Option<BoxDepthArg>,
+    /// How a symmetric object's pose range is picked (paper Section 3.3): `classifier`, the set's
+    /// range classifier (the paper's rule); `verifier`, the window and its mirror image both posed
+    /// and the candidate verifier keeping the more probable pose (not in the paper; needs the
+    /// verifier and the object's mesh). Default: verifier for a set that has them, else classifier
+    #[arg(long, value_enum)]
+    range_choice: Option<RangeChoiceArg>,
 }
 
 impl EstimateArgs {
-    /// `base` with the candidate count and depth step asked (or the set's
-    /// recommendations), the place rule and the refinement asked.
+    /// `base` with the candidate count, depth step and range choice asked
+    /// (or the set's recommendations), the place rule and the refinement
+    /// asked.
     pub fn apply(&self, net: &Bb8, base: EstimateOptions) -> EstimateOptions {
         EstimateOptions {
             candidates: self
@@ -133,6 +141,9 @@ impl EstimateArgs {
             box_depth: self
                 .box_depth
                 .map_or_else(|| net.recommended_box_depth(), Into::into),
+            range_choice: self
+                .range_choice
+                .map_or_else(|| net.recommended_range_choice(), Into::into),
             ..base
         }
     }

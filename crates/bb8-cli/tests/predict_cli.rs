@@ -181,8 +181,10 @@ fn the_depth_step_moves_estimates_only_nearer_along_their_line_of_sight() {
             .collect()
     };
     let (off, cover) = (run(&["--box-depth", "off"]), run(&["--box-depth", "cover"]));
-    // A set with its meshes gets the depth step by default.
+    // A set with its meshes gets the depth step by default, and with its
+    // verifier the verifier's range choice.
     assert_eq!(run(&[]), cover);
+    assert_eq!(run(&["--range-choice", "verifier"]), cover);
     assert!(!off.is_empty());
     assert_eq!(off.len(), cover.len());
     let mut moved = 0;
@@ -565,6 +567,14 @@ fn bad_inputs_are_one_line_errors() {
         (
             [&no_mesh[..], &["--box-depth", "cover", "--json", j]].concat(),
             "no mesh for object 7",
+        ),
+        (
+            [&good[..], &["--range-choice", "coin"]].concat(),
+            "--range-choice",
+        ),
+        (
+            [&good[..], &["--range-choice", "verifier", "--json", j]].concat(),
+            "no candidate verifier",
         ),
     ] {
         fails(&dir, &args, needle, &keep);
