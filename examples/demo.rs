@@ -116,6 +116,7 @@ fn run(o: &Options) -> Result<(), String> {
                     candidates: net.recommended_candidates(),
                     box_depth: net.recommended_box_depth(),
                     range_choice: net.recommended_range_choice(),
+                    window_scales: net.recommended_window_scales(),
                     ..EstimateOptions::default()
                 },
             )

@@ -208,6 +208,13 @@ pub struct EstimateOptions {
     /// mirrorings posed and the candidate verifier's choice (needs the
     /// verifier and the object's mesh).
     pub range_choice: RangeChoice,
+    /// Window sizes tried per candidate, as factors of the window rule's
+    /// side (paper §3.2: 1.4× the segmented box's longest side); default
+    /// `[1.0]`, the paper. With several (1 to [`MAX_WINDOW_SCALES`], each in
+    /// [`WINDOW_SCALE_RANGE`]), each window goes through the corner net and
+    /// EPnP and the candidate verifier keeps the most probable pose, as
+    /// among range hypotheses (needs the verifier). Not in the paper.
+    pub window_scales: Vec<f64>,
 }
 
 impl Default for EstimateOptions {
@@ -221,7 +228,39 @@ impl Default for EstimateOptions {
             exclusive_places: true,
             box_depth: BoxDepth::Off,
             range_choice: RangeChoice::Classifier,
+            window_scales: vec![1.0],
         }
+    }
+}
+
+/// Most window scales per candidate ([`EstimateOptions::window_scales`]).
+pub const MAX_WINDOW_SCALES: usize = 5;
+
+/// Smallest and largest window scale ([`EstimateOptions::window_scales`]).
+pub const WINDOW_SCALE_RANGE: (f64, f64) = (0.5, 2.0);
+
+/// Window scales that [`Bb8::recommended_window_scales`] gives a set with a
+/// verifier. On held-out synthetic LM-O frames (seeds 993 and 995, with the
+/// segmentation and with known boxes) they raised the shipped set's pooled
+/// AR_MSPD by 0.003–0.017 in all four runs (AR_MSSD −0.007 to +0.006), at
+/// three corner-net windows per candidate (README, "Window scales").
+pub const SUGGESTED_WINDOW_SCALES: [f64; 3] = [0.9, 1.0, 1.1];
+
+/// An error unless `scales` holds 1 to [`MAX_WINDOW_SCALES`] finite factors
+/// within [`WINDOW_SCALE_RANGE`].
+fn check_window_scales(scales: &[f64]) -> Result<()> {
+    let (lo, hi) = WINDOW_SCALE_RANGE;
+    if scales.is_empty() || scales.len() > MAX_WINDOW_SCALES {
+        return Err(Error::input(format!(
+            "{} window scales asked; 1 to {MAX_WINDOW_SCALES}",
+            scales.len()
+        )));
+    }
+    match scales.iter().find(|f| !(lo..=hi).contains(*f)) {
+        Some(f) => Err(Error::input(format!(
+            "window scale {f} is outside {lo} to {hi}"
+        ))),
+        None => Ok(()),
     }
 }
 
@@ -375,6 +414,16 @@ impl Bb8 {
         }
     }
 
+    /// [`SUGGESTED_WINDOW_SCALES`] for a set with a candidate verifier (which
+    /// several scales need), else `[1.0]` (the paper's window).
+    pub fn recommended_window_scales(&self) -> Vec<f64> {
+        if self.meta.verifier.is_some() {
+            SUGGESTED_WINDOW_SCALES.to_vec()
+        } else {
+            vec![1.0]
+        }
+    }
+
     /// Estimates the poses of the visible objects in `image` taken with
     /// intrinsics `k`. Objects that are not found are absent from the result.
     pub fn estimate(
@@ -506,6 +555,12 @@ impl Bb8 {
                 )?;
             }
         }
+        if opts.window_scales.len() > 1 && self.meta.verifier.is_none() {
+            return Err(Error::input(
+                "several window scales asked, but this weights set has no candidate verifier \
+                 (`bb8 fit-verifier` fits one on synthetic frames)",
+            ));
+        }
         if opts.range_choice == RangeChoice::Verifier {
             for &i in wanted {
                 let obj = &self.objects[i];
@@ -545,7 +600,7 @@ impl Bb8 {
         let groups = map_objects(&located, |&(i, loc)| {
             let mut t = shared;
             t.fine_s = loc.fine_s;
-            self.prepare(image, i, loc, t, opts.range_choice)
+            self.prepare(image, i, loc, t, opts)
         })?;
         let sizes: Vec<usize> = groups.iter().map(Vec::len).collect();
         let mut prepared: Vec<Prepared> = groups.into_iter().flatten().collect();
@@ -588,6 +643,7 @@ impl Bb8 {
                 opts.candidates
             )));
         }
+        check_window_scales(&opts.window_scales)?;
         self.wanted(opts)
     }
 
@@ -777,20 +833,21 @@ impl Bb8 {
         })
     }
 
-    /// The window of object `i` (paper §3.2) and its pose-range hypotheses
-    /// (§3.3), each with the window pixels for the corner net, mirrored when
-    /// its range says so: one hypothesis, the classifier's range (or none
-    /// without a classifier), or with [`RangeChoice::Verifier`] for a
-    /// symmetric object one unmirrored and one mirrored
-    /// ([`crate::range_choice`]).
+    /// The window of object `i` (paper §3.2) and its hypotheses, each with
+    /// the window pixels for the corner net, mirrored when its range says so
+    /// (§3.3): for each of `opts.window_scales` (the window's side times
+    /// it), one hypothesis with the classifier's range (or none without a
+    /// classifier), or with [`RangeChoice::Verifier`] for a symmetric object
+    /// one unmirrored and one mirrored ([`crate::range_choice`]).
     fn prepare(
         &self,
         image: &ImageRgb8<'_>,
         i: usize,
         loc: Located,
         mut t: StageTimings,
-        choice: RangeChoice,
+        opts: &EstimateOptions,
     ) -> Result<Vec<Prepared>> {
+        let choice = opts.range_choice;
         let obj = &self.objects[i];
         let rule = self.meta.window_rule;
         let side = rule.margin * loc.box_px.width().max(loc.box_px.height()).max(1.0);
@@ -838,8 +895,17 @@ impl Bb8 {
         } else {
             0.0
         };
-        let mut out = Vec::with_capacity(ranges.len());
-        for range in ranges {
+        let scales = opts.window_scales.as_slice();
+        let mut out = Vec::with_capacity(ranges.len() * scales.len());
+        for (&f, &range) in scales
+            .iter()
+            .flat_map(|f| ranges.iter().map(move |r| (f, r)))
+        {
+            let window = if f == 1.0 {
+                window
+            } else {
+                Window::centered(&loc.center_px, side * f, rule.size_px)?
+            };
             let t1 = Instant::now();
             let mirrored = range.is_some_and(PoseRange::mirrored);
             resample_rgb8(
@@ -960,11 +1026,11 @@ impl Bb8 {
         })
     }
 
-    /// The range hypothesis to keep among those of one location
-    /// ([`Bb8::prepare`]): the only one, or with [`RangeChoice::Verifier`]
-    /// the one the candidate verifier finds most probable (the first when
-    /// none has a pose), with its features, charged with every hypothesis's
-    /// time. `None` for an empty group.
+    /// The hypothesis to keep among those of one location ([`Bb8::prepare`]:
+    /// ranges and window scales): the only one, or the one the candidate
+    /// verifier finds most probable (the first when none has a pose), with
+    /// its features, charged with every hypothesis's time. `None` for an
+    /// empty group.
     fn keep_most_probable(
         &self,
         image: &ImageRgb8<'_>,
@@ -976,7 +1042,7 @@ impl Bb8 {
             return Ok(group.pop());
         }
         let verifier = self.meta.verifier.as_ref().ok_or_else(|| {
-            Error::input("internal: range hypotheses to compare without a candidate verifier")
+            Error::input("internal: hypotheses to compare without a candidate verifier")
         })?;
         let mut p = Vec::with_capacity(group.len());
         for s in &mut group {

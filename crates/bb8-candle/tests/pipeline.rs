@@ -503,3 +503,87 @@ fn the_verifier_range_choice_keeps_the_more_probable_mirroring() {
     let err = bb8().estimate(&img, &k(), &ver).unwrap_err().to_string();
     assert!(err.contains("no candidate verifier"), "{err}");
 }
+
+/// Several window scales: each window is posed and the verifier keeps the
+/// most probable, never less probable than the paper's window alone; `[1]`
+/// is the default; bad lists and a set without a verifier are errors.
+#[test]
+fn window_scales_keep_the_most_probable_window() {
+    use bb8_candle::pipeline::MAX_WINDOW_SCALES;
+    let net = Bb8::from_file(&fixture("valid_verifier.safetensors")).unwrap();
+    let v = net.verifier().unwrap().clone();
+    let rgb = image();
+    let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
+    let mut better = 0;
+    for (du, dv) in [
+        (0.0, 0.0),
+        (-150.0, -90.0),
+        (120.0, 60.0),
+        (-40.0, 150.0),
+        (60.0, -120.0),
+    ] {
+        let b = known_box()[&7];
+        let one = EstimateOptions {
+            known_boxes: Some(
+                [(
+                    7,
+                    Box2 {
+                        u_min: b.u_min + du,
+                        v_min: b.v_min + dv,
+                        u_max: b.u_max + du,
+                        v_max: b.v_max + dv,
+                    },
+                )]
+                .into(),
+            ),
+            ..Default::default()
+        };
+        assert_eq!(one.window_scales, vec![1.0]);
+        let three = EstimateOptions {
+            window_scales: vec![0.9, 1.0, 1.1],
+            ..one.clone()
+        };
+        let (a, b) = (
+            net.candidate_poses(&img, &k(), &one).unwrap(),
+            net.candidate_poses(&img, &k(), &three).unwrap(),
+        );
+        let (Some(a), Some(b)) = (a.first(), b.first()) else {
+            continue;
+        };
+        let (pa, pb) = (v.probability(&a.features), v.probability(&b.features));
+        assert!(pb >= pa);
+        better += usize::from(pb > pa);
+        let e = net.estimate(&img, &k(), &three).unwrap();
+        assert_eq!(e[0].pose, b.pose);
+    }
+    assert!(
+        better >= 1,
+        "no window scale ever won: the test checks little"
+    );
+    let one = EstimateOptions {
+        known_boxes: Some(known_box()),
+        ..Default::default()
+    };
+    let three = EstimateOptions {
+        window_scales: vec![0.9, 1.0, 1.1],
+        ..one.clone()
+    };
+    for (scales, needle) in [
+        (vec![], "0 window scales asked"),
+        (
+            vec![1.0; MAX_WINDOW_SCALES + 1],
+            "window scales asked; 1 to",
+        ),
+        (vec![1.0, 0.3], "window scale 0.3 is outside"),
+        (vec![f64::NAN], "window scale NaN is outside"),
+    ] {
+        let o = EstimateOptions {
+            window_scales: scales,
+            ..one.clone()
+        };
+        let err = net.estimate(&img, &k(), &o).unwrap_err().to_string();
+        assert!(err.contains(needle), "{err}");
+    }
+    let err = bb8().estimate(&img, &k(), &three).unwrap_err().to_string();
+    assert!(err.contains("several window scales asked"), "{err}");
+}

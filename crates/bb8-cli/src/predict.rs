@@ -90,8 +90,9 @@ pub struct PredictArgs {
 }
 
 /// The pipeline options `bb8 predict` and `bb8 eval` share: candidate
-/// locations, refinement, the depth step and the range choice.
-#[derive(Debug, Clone, Copy, clap::Args)]
+/// locations, refinement, the depth step, the range choice and the window
+/// scales.
+#[derive(Debug, Clone, clap::Args)]
 pub struct EstimateArgs {
     /// Candidate locations per object, 1 to 8: 1 is the paper's rule (the largest segmented
     /// component); with more, each of the largest components is posed and the candidate verifier of
@@ -124,12 +125,18 @@ pub struct EstimateArgs {
     /// verifier and the object's mesh). Default: verifier for a set that has them, else classifier
     #[arg(long, value_enum)]
     range_choice: Option<RangeChoiceArg>,
+    /// Window sizes tried per candidate, as factors of the paper's window (1.4x the segmented box),
+    /// comma-separated, 1 to 5 of them in 0.5-2: each window is posed and the candidate verifier
+    /// keeps the most probable pose (not in the paper; 0.9,1,1.1 costs three corner-net windows per
+    /// candidate). Default: 0.9,1,1.1 for a set with a verifier, else 1
+    #[arg(long, value_name = "F,F,...", value_delimiter = ',')]
+    window_scales: Option<Vec<f64>>,
 }
 
 impl EstimateArgs {
     /// `base` with the candidate count, depth step and range choice asked
-    /// (or the set's recommendations), the place rule and the refinement
-    /// asked.
+    /// (or the set's recommendations), the place rule, the refinement and
+    /// the window scales asked.
     pub fn apply(&self, net: &Bb8, base: EstimateOptions) -> EstimateOptions {
         EstimateOptions {
             candidates: self
@@ -144,6 +151,10 @@ impl EstimateArgs {
             range_choice: self
                 .range_choice
                 .map_or_else(|| net.recommended_range_choice(), Into::into),
+            window_scales: self
+                .window_scales
+                .clone()
+                .unwrap_or_else(|| net.recommended_window_scales()),
             ..base
         }
     }

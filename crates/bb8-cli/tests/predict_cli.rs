@@ -576,6 +576,18 @@ fn bad_inputs_are_one_line_errors() {
             [&good[..], &["--range-choice", "verifier", "--json", j]].concat(),
             "no candidate verifier",
         ),
+        (
+            [&good[..], &["--window-scales", "0.9,wide"]].concat(),
+            "--window-scales",
+        ),
+        (
+            [&good[..], &["--window-scales", "0.9,1,1.1", "--json", j]].concat(),
+            "several window scales asked, but this weights set has no candidate verifier",
+        ),
+        (
+            [&no_refiners[..], &["--window-scales", "1,3", "--json", j]].concat(),
+            "window scale 3 is outside 0.5 to 2",
+        ),
     ] {
         fails(&dir, &args, needle, &keep);
     }
