@@ -306,7 +306,7 @@ fn main() {
     // A candidate verifier (made-up coefficients), and one over features
     // this build does not compute.
     let verifier = bb8_candle::verify::Verifier::new(
-        [4.0, -1.0, 6.0, 0.0, 1.0, 0.0],
+        [4.0, -1.0, 6.0, 0.0, 1.0, 0.0, 0.0],
         -4.0,
         serde_json::json!({"data": "made up for the fixture"}),
     );

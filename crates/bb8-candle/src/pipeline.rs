@@ -18,7 +18,7 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use bb8_core::box_depth::{correct_depth, BoxDepth};
+use bb8_core::box_depth::{correct_depth, silhouette_box_px, BoxDepth};
 use bb8_core::components::{
     label_components, largest_components, threshold, Component, Connectivity, GridSize,
     COARSE_CELL_PX, FINE_CELL_PX,
@@ -1107,6 +1107,9 @@ impl Bb8 {
             color_agreement: r.color.map_or(0.0, f64::from),
             gray_agreement: r.gray.map_or(0.0, f64::from),
             reprojection_rmse_win_px: pose.reprojection_rmse_px * s.p.window.scale,
+            // A pose with a vertex behind the camera has no silhouette box.
+            box_iou: silhouette_box_px(mesh.positions_mm(), &pose.pose, k)
+                .map_or(0.0, |b| b.iou(&s.p.loc.soft_box_px)),
         })
     }
 

@@ -10,7 +10,8 @@
 //! ([`CandidateFeatures`]): how confident the segmentation was, how large its
 //! component ranked, how much of the window the rendered pose covers, how
 //! well the rendering's colours and shading correlate with the window's
-//! pixels, and how well one rigid box explains the predicted corners. A
+//! pixels, how well one rigid box explains the predicted corners, and how
+//! well the box of the pose's silhouette matches the located box. A
 //! logistic model over them ([`Verifier`], fitted on synthetic frames by
 //! `bb8 fit-verifier` and stored in the weights file) gives the probability
 //! that the candidate is the object, and the most probable candidate is kept.
@@ -28,7 +29,7 @@ use crate::{Error, Result};
 pub const MIN_AGREEMENT_PIXELS: usize = 16;
 
 /// Number of [`CandidateFeatures`] values.
-pub const FEATURE_COUNT: usize = 6;
+pub const FEATURE_COUNT: usize = 7;
 
 /// Names of the features in [`CandidateFeatures::to_array`] order, as the
 /// weights file's `bb8.verifier` lists them.
@@ -39,7 +40,13 @@ pub const FEATURE_NAMES: [&str; FEATURE_COUNT] = [
     "color_agreement",
     "gray_agreement",
     "reprojection_rmse_win_px",
+    "box_iou",
 ];
+
+/// Features of a verifier written before `box_iou` (files up to session 15):
+/// the first six of [`FEATURE_NAMES`]. Such a verifier still loads and
+/// scores over them.
+pub const OLDEST_FEATURE_COUNT: usize = 6;
 
 /// What the verifier knows of one candidate.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -58,6 +65,10 @@ pub struct CandidateFeatures {
     /// RMSE of the predicted corners against the EPnP pose's projections
     /// \[window px\]: how well one rigid box explains them.
     pub reprojection_rmse_win_px: f64,
+    /// Intersection over union (0–1) of the box of the pose's silhouette
+    /// (the mesh's vertices projected) and the located box: whether the
+    /// pose has the size and place the segmentation found.
+    pub box_iou: f64,
 }
 
 impl CandidateFeatures {
@@ -70,6 +81,7 @@ impl CandidateFeatures {
             self.color_agreement,
             self.gray_agreement,
             self.reprojection_rmse_win_px,
+            self.box_iou,
         ]
     }
 }
@@ -89,17 +101,21 @@ pub struct Verifier {
 }
 
 impl Verifier {
-    /// Checks the feature list and that every coefficient is finite.
+    /// Checks the feature list (all of [`FEATURE_NAMES`], or the first
+    /// [`OLDEST_FEATURE_COUNT`] or more of them, in order), one weight per
+    /// feature and that every coefficient is finite.
     pub fn validate(&self) -> Result<()> {
         let names: Vec<&str> = self.features.iter().map(String::as_str).collect();
-        if names != FEATURE_NAMES {
+        let n = names.len();
+        if !(OLDEST_FEATURE_COUNT..=FEATURE_COUNT).contains(&n) || names != FEATURE_NAMES[..n] {
             return Err(Error::input(format!(
-                "verifier features {names:?}; this build computes {FEATURE_NAMES:?}"
+                "verifier features {names:?}; this build computes {FEATURE_NAMES:?} (or their \
+                 first {OLDEST_FEATURE_COUNT} or more)"
             )));
         }
-        if self.weights.len() != FEATURE_COUNT {
+        if self.weights.len() != n {
             return Err(Error::input(format!(
-                "verifier has {} weights for {FEATURE_COUNT} features",
+                "verifier has {} weights for {n} features",
                 self.weights.len()
             )));
         }
@@ -119,7 +135,8 @@ impl Verifier {
         }
     }
 
-    /// The model's log-odds that the candidate is the object.
+    /// The model's log-odds that the candidate is the object (over the
+    /// features it was fitted on).
     pub fn logit(&self, f: &CandidateFeatures) -> f64 {
         self.bias
             + self
@@ -268,7 +285,7 @@ mod tests {
     #[test]
     fn verifier_checks_its_features_and_scores_monotonically() {
         let v = Verifier::new(
-            [2.0, -1.0, 0.0, 0.0, 0.0, 0.0],
+            [2.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
             -1.0,
             serde_json::Value::Null,
         );
@@ -287,8 +304,30 @@ mod tests {
         let mut short = v.clone();
         short.weights.pop();
         assert!(short.validate().is_err());
-        let mut nan = v;
+        let mut nan = v.clone();
         nan.bias = f64::NAN;
         assert!(nan.validate().is_err());
+        // A file from before `box_iou` holds the first six features: it
+        // loads and scores over them; five, or a gap, do not load.
+        let mut old = v.clone();
+        old.features.truncate(OLDEST_FEATURE_COUNT);
+        old.weights.truncate(OLDEST_FEATURE_COUNT);
+        old.validate().unwrap();
+        let g = CandidateFeatures {
+            box_iou: 1.0,
+            ..f(0.9, 0.0)
+        };
+        assert_eq!(old.probability(&g), old.probability(&f(0.9, 0.0)));
+        let mut iou = v.clone();
+        iou.weights[6] = 1.0;
+        assert!(iou.probability(&g) > iou.probability(&f(0.9, 0.0)));
+        let mut five = old.clone();
+        five.features.pop();
+        five.weights.pop();
+        assert!(five.validate().is_err());
+        let mut gap = v;
+        gap.features.remove(2);
+        gap.weights.remove(2);
+        assert!(gap.validate().is_err());
     }
 }

@@ -181,6 +181,21 @@ impl Box2 {
             0.5 * (self.v_min + self.v_max),
         )
     }
+
+    /// Intersection over union with `other` (0–1): 0 for boxes that do not
+    /// overlap, and for two of zero area; NaN-free for finite boxes.
+    pub fn iou(&self, other: &Self) -> f64 {
+        let area = |b: &Self| b.width().max(0.0) * b.height().max(0.0);
+        let w = self.u_max.min(other.u_max) - self.u_min.max(other.u_min);
+        let h = self.v_max.min(other.v_max) - self.v_min.max(other.v_min);
+        let inter = w.max(0.0) * h.max(0.0);
+        let union = area(self) + area(other) - inter;
+        if union > 0.0 {
+            (inter / union).clamp(0.0, 1.0)
+        } else {
+            0.0
+        }
+    }
 }
 
 /// Projects the 8 corners of `bbox` under `pose` with intrinsics `k` \[px\].
@@ -276,5 +291,23 @@ mod tests {
             project_corners(&b, &behind, &k),
             Err(GeomError::BehindCamera)
         );
+    }
+
+    #[test]
+    fn iou_of_boxes() {
+        let b = |u0, v0, u1, v1| Box2 {
+            u_min: u0,
+            v_min: v0,
+            u_max: u1,
+            v_max: v1,
+        };
+        let a = b(0.0, 0.0, 10.0, 10.0);
+        assert_eq!(a.iou(&a), 1.0);
+        // Half of a overlaps b of the same size: 50 / 150.
+        assert!((a.iou(&b(5.0, 0.0, 15.0, 10.0)) - 1.0 / 3.0).abs() < 1e-12);
+        assert_eq!(a.iou(&b(20.0, 20.0, 30.0, 30.0)), 0.0);
+        assert_eq!(a.iou(&b(2.0, 2.0, 4.0, 4.0)), 0.04);
+        let flat = b(1.0, 1.0, 1.0, 1.0);
+        assert_eq!(flat.iou(&flat), 0.0);
     }
 }
