@@ -132,6 +132,15 @@ impl StageTimings {
     pub fn refine_s(&self) -> f64 {
         self.refine.iter().map(RefineTiming::total_s).sum()
     }
+
+    /// Adds the stages one window hypothesis runs on its own (classifier,
+    /// corners, EPnP, verifier) of `other` to these.
+    fn add_window_stages(&mut self, other: &Self) {
+        self.classifier_s += other.classifier_s;
+        self.corners_s += other.corners_s;
+        self.pnp_s += other.pnp_s;
+        self.verify_s += other.verify_s;
+    }
 }
 
 /// The pose of one object in one image.
@@ -231,6 +240,14 @@ impl Default for EstimateOptions {
             window_scales: vec![1.0],
         }
     }
+}
+
+/// The error for an option that needs the set's candidate verifier.
+fn no_verifier(asked: &str) -> Error {
+    Error::input(format!(
+        "{asked}, but this weights set has no candidate verifier (`bb8 fit-verifier` fits one \
+         on synthetic frames)"
+    ))
 }
 
 /// Most window scales per candidate ([`EstimateOptions::window_scales`]).
@@ -447,12 +464,7 @@ impl Bb8 {
         let compare = opts.candidates > 1 && opts.known_boxes.is_none();
         let verifier = match (&self.meta.verifier, compare) {
             (Some(v), true) => Some(v),
-            (None, true) => {
-                return Err(Error::input(
-                    "several candidate locations asked, but this weights set has no candidate \
-                     verifier (`bb8 fit-verifier` fits one on synthetic frames)",
-                ))
-            }
+            (None, true) => return Err(no_verifier("several candidate locations asked")),
             (_, false) => None,
         };
         let (shared, by_object) =
@@ -467,10 +479,7 @@ impl Bb8 {
             };
             for s in &mine {
                 t.fine_s += s.p.t.fine_s;
-                t.classifier_s += s.p.t.classifier_s;
-                t.corners_s += s.p.t.corners_s;
-                t.pnp_s += s.p.t.pnp_s;
-                t.verify_s += s.p.t.verify_s;
+                t.add_window_stages(&s.p.t);
             }
             mine.retain(|s| s.pose.is_some());
             if let Some(v) = verifier {
@@ -555,25 +564,17 @@ impl Bb8 {
                 )?;
             }
         }
-        if opts.window_scales.len() > 1 && self.meta.verifier.is_none() {
-            return Err(Error::input(
-                "several window scales asked, but this weights set has no candidate verifier \
-                 (`bb8 fit-verifier` fits one on synthetic frames)",
-            ));
-        }
-        if opts.range_choice == RangeChoice::Verifier {
-            for &i in wanted {
-                let obj = &self.objects[i];
-                if obj.symmetry == Symmetry::None {
-                    continue;
-                }
-                if self.meta.verifier.is_none() {
-                    return Err(Error::input(
-                        "the verifier's range choice asked, but this weights set has no candidate \
-                         verifier (`bb8 fit-verifier` fits one on synthetic frames)",
-                    ));
-                }
-                self.mesh_of(obj.info.obj_id, "the verifier's range choice renders")?;
+        if self.meta.verifier.is_none() {
+            if opts.window_scales.len() > 1 {
+                return Err(no_verifier("several window scales asked"));
+            }
+            // A set holds a verifier only with every object's mesh, so the
+            // renders it needs are there once it is.
+            let symmetric = wanted
+                .iter()
+                .any(|&i| self.objects[i].symmetry != Symmetry::None);
+            if opts.range_choice == RangeChoice::Verifier && symmetric {
+                return Err(no_verifier("the verifier's range choice asked"));
             }
         }
         let mut shared = StageTimings::default();
@@ -884,10 +885,9 @@ impl Bb8 {
                 })
                 .to_vec()
         } else {
-            let argmax = logits
-                .as_deref()
-                .map(|l| (0..l.len()).fold(0, |b, c| if l[c] > l[b] { c } else { b }));
-            vec![argmax.map(|r| PoseRange::from_index(r as u8)).transpose()?]
+            let all = [PoseRange::R1, PoseRange::R2, PoseRange::R3, PoseRange::R4];
+            let n = usize::from(n_ranges).min(all.len());
+            vec![logits.as_deref().map(|l| best_range(&all[..n], Some(l)))]
         };
         // Only the classifier's own work is its stage's time.
         t.classifier_s = if logits.is_some() {
@@ -896,16 +896,14 @@ impl Bb8 {
             0.0
         };
         let scales = opts.window_scales.as_slice();
-        let mut out = Vec::with_capacity(ranges.len() * scales.len());
-        for (&f, &range) in scales
+        let n = ranges.len() * scales.len();
+        let mut out = Vec::with_capacity(n);
+        for (h, (&f, &range)) in scales
             .iter()
             .flat_map(|f| ranges.iter().map(move |r| (f, r)))
+            .enumerate()
         {
-            let window = if f == 1.0 {
-                window
-            } else {
-                Window::centered(&loc.center_px, side * f, rule.size_px)?
-            };
+            let window = Window::centered(&loc.center_px, side * f, rule.size_px)?;
             let t1 = Instant::now();
             let mirrored = range.is_some_and(PoseRange::mirrored);
             resample_rgb8(
@@ -923,7 +921,12 @@ impl Bb8 {
                 window,
                 range,
                 mirrored,
-                win_rgb: win_rgb.clone(),
+                // The last hypothesis takes the buffer itself.
+                win_rgb: if h + 1 == n {
+                    std::mem::take(&mut win_rgb)
+                } else {
+                    win_rgb.clone()
+                },
                 image_wh: (image.width, image.height),
                 t: own,
             });
@@ -1057,18 +1060,10 @@ impl Bb8 {
             s.features = Some(f);
         }
         let keep = most_probable(&p).unwrap_or(0);
-        let mut t = StageTimings::default();
-        for s in &group {
-            t.classifier_s += s.p.t.classifier_s;
-            t.corners_s += s.p.t.corners_s;
-            t.pnp_s += s.p.t.pnp_s;
-            t.verify_s += s.p.t.verify_s;
-        }
         let mut kept = group.swap_remove(keep);
-        kept.p.t.classifier_s = t.classifier_s;
-        kept.p.t.corners_s = t.corners_s;
-        kept.p.t.pnp_s = t.pnp_s;
-        kept.p.t.verify_s = t.verify_s;
+        for s in &group {
+            kept.p.t.add_window_stages(&s.p.t);
+        }
         Ok(Some(kept))
     }
 
