@@ -1,6 +1,9 @@
 //! RGB8 images in, normalised NCHW f32 tensors out.
 
+use bb8_core::resample::grid::GridPlan;
 use bb8_core::resample::{resample_rgb8_inlined, ResampleSpec};
+use std::sync::Mutex;
+
 use candle_core::{Device, Tensor};
 
 use crate::weights::InputSpec;
@@ -81,6 +84,16 @@ impl simd::Kernel for ResizeKernel<'_> {
     fn run(self) -> Self::Output {
         let Self { image, w, h, spec } = self;
         let rs = ResampleSpec::whole_image(image.width, image.height, w, h);
+        if let Some(plan) = frame_plan(&rs, image.width, image.height) {
+            // The exact integer evaluation (a VGA frame): planar bytes.
+            let n = w * h;
+            let mut bytes = vec![0u8; 3 * n];
+            let mut scratch = vec![0u16; plan.scratch_len()];
+            let (r, rest) = bytes.split_at_mut(n);
+            let (g, b) = rest.split_at_mut(n);
+            plan.run_inlined(image.data, &mut scratch, [r, g, b])?;
+            return Ok(planes_to_f32(&bytes, n, spec));
+        }
         let mut rgb = vec![0u8; w * h * 3];
         resample_rgb8_inlined(image.data, image.width, image.height, &rs, &mut rgb)?;
         rgb8_to_planes_inlined(&rgb, w, h, spec)
@@ -104,8 +117,7 @@ fn rgb8_to_planes_inlined(rgb: &[u8], w: usize, h: usize, spec: &InputSpec) -> R
             n * 3
         )));
     }
-    let a: [f32; 3] = core::array::from_fn(|c| 1.0 / (255.0 * spec.std_rgb[c]));
-    let b: [f32; 3] = core::array::from_fn(|c| -spec.mean_rgb[c] / spec.std_rgb[c]);
+    let (a, b) = normalisation(spec);
     // One pass over the pixels into the three planes: about 0.6x the time of
     // three passes that each read every pixel for one channel (512x384,
     // zeroing the buffer included).
@@ -118,6 +130,53 @@ fn rgb8_to_planes_inlined(rgb: &[u8], w: usize, h: usize, spec: &InputSpec) -> R
         *bl = f32::from(px[2]) * a[2] + b[2];
     }
     Ok(out)
+}
+
+/// The integer plan of the frame's resize (bb8-core's
+/// [`GridPlan`]), if the frame size has one. Working it out checks every
+/// output row and column (about 0.1 ms for a VGA frame), so the last one is
+/// kept for the next frame of the same size.
+fn frame_plan(spec: &ResampleSpec, src_w: usize, src_h: usize) -> Option<GridPlan> {
+    type Key = (usize, usize, usize, usize);
+    static LAST: Mutex<Option<(Key, Option<GridPlan>)>> = Mutex::new(None);
+    let key = (src_w, src_h, spec.out_w, spec.out_h);
+    let mut last = LAST.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    match &*last {
+        Some((k, plan)) if *k == key => plan.clone(),
+        _ => {
+            let plan = GridPlan::new(spec, src_w, src_h);
+            *last = Some((key, plan.clone()));
+            plan
+        }
+    }
+}
+
+/// Planar RGB8 (`3 × n` bytes, channel-major) → planar normalised f32, as
+/// [`rgb8_to_planes`] normalises.
+#[inline(always)]
+fn planes_to_f32(bytes: &[u8], n: usize, spec: &InputSpec) -> Vec<f32> {
+    let (a, b) = normalisation(spec);
+    let mut out = vec![0.0f32; 3 * n];
+    for ((o, px), (a, b)) in out
+        .chunks_exact_mut(n)
+        .zip(bytes.chunks_exact(n))
+        .zip(a.into_iter().zip(b))
+    {
+        for (o, &p) in o.iter_mut().zip(px) {
+            *o = f32::from(p) * a + b;
+        }
+    }
+    out
+}
+
+/// Per channel `(a, b)` of the input normalisation `x = byte · a + b`
+/// (`a = 1 / (255 σ)`, `b = −μ / σ`).
+#[inline(always)]
+fn normalisation(spec: &InputSpec) -> ([f32; 3], [f32; 3]) {
+    (
+        core::array::from_fn(|c| 1.0 / (255.0 * spec.std_rgb[c])),
+        core::array::from_fn(|c| -spec.mean_rgb[c] / spec.std_rgb[c]),
+    )
 }
 
 /// A single-channel u8 mask (0 or 255, or 0/1) → planar f32 in [-1, 1]

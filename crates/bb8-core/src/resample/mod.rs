@@ -26,10 +26,16 @@
 //! serves as `Bot` for one sample row and `Top` for the next), and the
 //! vertical step and sums run over whole tile rows, several floats at a
 //! time. The tile buffers take about 20 KiB of stack.
+//!
+//! For the specs where the definition's float operations are all exact
+//! (among them a 640×480 frame to the 512×384 segmentation input), [`grid`]
+//! evaluates it in integers, about 2× faster, with the same bytes.
 
 use nalgebra::Point2;
 
 use crate::{math, GeomError};
+
+pub mod grid;
 
 /// Colour of samples outside the image: mid grey, which the nets' input
 /// normalisation maps to about zero.
@@ -99,31 +105,7 @@ pub fn resample_rgb8_inlined(
     spec: &ResampleSpec,
     out: &mut [u8],
 ) -> Result<(), GeomError> {
-    if src_w == 0 || src_h == 0 || spec.out_w == 0 || spec.out_h == 0 {
-        return Err(GeomError::OutOfRange);
-    }
-    if src.len() != src_w * src_h * 3 {
-        return Err(GeomError::BufferTooSmall {
-            needed: src_w * src_h * 3,
-            got: src.len(),
-        });
-    }
-    if out.len() != spec.out_w * spec.out_h * 3 {
-        return Err(GeomError::BufferTooSmall {
-            needed: spec.out_w * spec.out_h * 3,
-            got: out.len(),
-        });
-    }
-    let finite = spec.origin_px.x.is_finite()
-        && spec.origin_px.y.is_finite()
-        && spec.scale_u.is_finite()
-        && spec.scale_v.is_finite();
-    if !finite {
-        return Err(GeomError::NonFinite);
-    }
-    if spec.scale_u <= 0.0 || spec.scale_v <= 0.0 {
-        return Err(GeomError::OutOfRange);
-    }
+    check_args(src, src_w, src_h, spec, out.len())?;
     let n_u = supersamples(spec.scale_u);
     let n_v = supersamples(spec.scale_v);
     let inv = 1.0 / (n_u * n_v) as f32;
@@ -188,6 +170,54 @@ pub fn resample_rgb8_inlined(
                 pass.accumulate(acc, out_row, inv);
             }
         }
+    }
+    Ok(())
+}
+
+/// The argument checks of [`resample_rgb8`]: sizes, buffer lengths
+/// (`out_len` values: `out_w × out_h × 3`), then [`check_spec`].
+#[inline(always)]
+fn check_args(
+    src: &[u8],
+    src_w: usize,
+    src_h: usize,
+    spec: &ResampleSpec,
+    out_len: usize,
+) -> Result<(), GeomError> {
+    if src_w == 0 || src_h == 0 || spec.out_w == 0 || spec.out_h == 0 {
+        return Err(GeomError::OutOfRange);
+    }
+    if src.len() != src_w * src_h * 3 {
+        return Err(GeomError::BufferTooSmall {
+            needed: src_w * src_h * 3,
+            got: src.len(),
+        });
+    }
+    if out_len != spec.out_w * spec.out_h * 3 {
+        return Err(GeomError::BufferTooSmall {
+            needed: spec.out_w * spec.out_h * 3,
+            got: out_len,
+        });
+    }
+    check_spec(spec, src_w, src_h)
+}
+
+/// The checks of a spec on its own: non-zero sizes, a finite origin, finite
+/// positive scales.
+#[inline(always)]
+fn check_spec(spec: &ResampleSpec, src_w: usize, src_h: usize) -> Result<(), GeomError> {
+    if src_w == 0 || src_h == 0 || spec.out_w == 0 || spec.out_h == 0 {
+        return Err(GeomError::OutOfRange);
+    }
+    let finite = spec.origin_px.x.is_finite()
+        && spec.origin_px.y.is_finite()
+        && spec.scale_u.is_finite()
+        && spec.scale_v.is_finite();
+    if !finite {
+        return Err(GeomError::NonFinite);
+    }
+    if spec.scale_u <= 0.0 || spec.scale_v <= 0.0 {
+        return Err(GeomError::OutOfRange);
     }
     Ok(())
 }
