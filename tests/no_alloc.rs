@@ -21,6 +21,7 @@ use bb8_core::metrics::{add, adi, adi_with_scratch, cm_deg, mspd, mssd, proj, re
 use bb8_core::mirror::mirrored_intrinsics;
 use bb8_core::nalgebra::{Point2, Point3, Rotation3, Vector3};
 use bb8_core::render::VertexScratch;
+use bb8_core::resample::grid::GridPlan;
 use bb8_core::symmetry::ContinuousSymmetry;
 use bb8_core::window::{window_for_box, Window};
 use bb8_core::{
@@ -414,6 +415,23 @@ fn resampling_and_windows() {
         resample_rgb8(black_box(&src), w, h, &seg_spec, &mut seg)
     })
     .unwrap();
+    // The same in integers (bb8-core's exact path for this size), into planes.
+    let plan = assert_no_heap("GridPlan::new (frame to 512x384)", || {
+        GridPlan::new(black_box(&seg_spec), w, h)
+    })
+    .expect("the frame's resize has an integer plan");
+    let mut scratch = vec![0u16; plan.scratch_len()];
+    let mut planes = vec![0u8; seg.len()];
+    let (r, rest) = planes.split_at_mut(SEG_INPUT_W_PX * SEG_INPUT_H_PX);
+    let (g, bl) = rest.split_at_mut(SEG_INPUT_W_PX * SEG_INPUT_H_PX);
+    assert_no_heap("GridPlan::run (frame to 512x384)", || {
+        plan.run(black_box(&src), &mut scratch, [&mut *r, &mut *g, &mut *bl])
+    })
+    .unwrap();
+    assert_eq!(
+        (r[1000], g[1000], bl[1000]),
+        (seg[3000], seg[3001], seg[3002])
+    );
     for (margin, mirror) in [(1.2, false), (1.2, true), (0.3, false)] {
         let window = assert_no_heap("window_for_box", || {
             window_for_box(black_box(&b), margin, RENDER_PX)
