@@ -132,10 +132,10 @@ fn rgb8_to_planes_inlined(rgb: &[u8], w: usize, h: usize, spec: &InputSpec) -> R
     Ok(out)
 }
 
-/// The integer plan of the frame's resize (bb8-core's
-/// [`GridPlan`]), if the frame size has one. Working it out checks every
-/// output row and column (about 0.1 ms for a VGA frame), so the last one is
-/// kept for the next frame of the same size.
+/// The integer plan of the frame's resize (bb8-core's [`GridPlan`]), if the
+/// frame size has one. Working it out evaluates the sample positions of every
+/// output row and column, so the last one is kept for the next frame of the
+/// same size (one plan for all threads; frames of another size replace it).
 fn frame_plan(spec: &ResampleSpec, src_w: usize, src_h: usize) -> Option<GridPlan> {
     type Key = (usize, usize, usize, usize);
     static LAST: Mutex<Option<(Key, Option<GridPlan>)>> = Mutex::new(None);
