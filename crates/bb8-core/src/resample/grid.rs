@@ -24,8 +24,8 @@
 //! float evaluation. The bytes are the same as that function's (tests below
 //! compare them), on every target.
 
-use super::{check_spec, supersamples, ResampleSpec};
-use crate::{math, GeomError};
+use super::{bilinear_pair, check_spec, is_outside, sample_position, supersamples, ResampleSpec};
+use crate::GeomError;
 
 /// Source pixels (or rows) that one output column (or row) reads at most.
 pub const GRID_TAPS: usize = 3;
@@ -90,17 +90,14 @@ impl Axis {
     /// image) or needs more than [`GRID_TAPS`] source pixels.
     fn taps(&self, o: usize) -> Option<Taps> {
         let mut pairs = [(0usize, 0u16); 2 * MAX_N];
-        let last = (self.src_len - 1) as f64;
         for (i, pair) in pairs.chunks_exact_mut(2).take(self.n).enumerate() {
-            let u = self.origin_px + (o as f64 + (i as f64 + 0.5) / self.n as f64) / self.scale;
-            if u < -0.5 || u > self.src_len as f64 - 0.5 {
+            let u = sample_position(self.origin_px, self.scale, self.n, o, i);
+            if is_outside(u, self.src_len) {
                 return None;
             }
-            let uc = u.clamp(0.0, last);
-            let i0 = math::floor(uc) as usize;
-            let i1 = (i0 + 1).min(self.src_len - 1);
+            let (i0, i1, f) = bilinear_pair(u, self.src_len);
             // The f32 fraction the float evaluation uses, in sixteenths.
-            let steps = (uc - i0 as f64) as f32 * f32::from(FRACTION_STEPS);
+            let steps = f * f32::from(FRACTION_STEPS);
             let k = steps as u16;
             if f32::from(k) != steps {
                 return None;

@@ -138,18 +138,13 @@ pub fn resample_rgb8_inlined(
             let o = (y * spec.out_w + x0) * 3;
             let out_row = &mut out[o..o + tile_w * 3];
             for j in 0..n_v {
-                let v =
-                    spec.origin_px.y + (y as f64 + (j as f64 + 0.5) / n_v as f64) / spec.scale_v;
-                let (top, bot, fv) = if v < -0.5 || v > src_h as f64 - 0.5 {
+                let v = sample_position(spec.origin_px.y, spec.scale_v, n_v, y, j);
+                let (top, bot, fv) = if is_outside(v, src_h) {
                     // The whole sample row is outside: grey + (grey − grey) · 0
                     // gives each sample the grey of the outside rule.
                     (&grey_row[..row_len], &grey_row[..row_len], 0.0)
                 } else {
-                    let vc = v.clamp(0.0, (src_h - 1) as f64);
-                    // `vc ≥ 0`, so truncation is its floor.
-                    let j0 = vc as usize;
-                    let j1 = (j0 + 1).min(src_h - 1);
-                    let fv = (vc - j0 as f64) as f32;
+                    let (j0, j1, fv) = bilinear_pair(v, src_h);
                     let ((s0, s1), missing) = rows.assign(j0, j1);
                     // Not a closure handed to `assign`: closures are not
                     // forced inline (see `resample_rgb8_inlined`).
@@ -220,6 +215,29 @@ fn check_spec(spec: &ResampleSpec, src_w: usize, src_h: usize) -> Result<(), Geo
         return Err(GeomError::OutOfRange);
     }
     Ok(())
+}
+
+/// Image position \[px\] of sample `i` (of `n`) of output index `o` along one
+/// axis, as the module docs define it.
+#[inline(always)]
+fn sample_position(origin_px: f64, scale: f64, n: usize, o: usize, i: usize) -> f64 {
+    origin_px + (o as f64 + (i as f64 + 0.5) / n as f64) / scale
+}
+
+/// Whether position `p` lies more than half a pixel outside an axis of `len` pixels.
+#[inline(always)]
+fn is_outside(p: f64, len: usize) -> bool {
+    p < -0.5 || p > len as f64 - 0.5
+}
+
+/// The two source pixels a sample at `p` reads along an axis of `len` pixels
+/// (`p` clamped to the edge pixels) and the weight of the second.
+#[inline(always)]
+fn bilinear_pair(p: f64, len: usize) -> (usize, usize, f32) {
+    let pc = p.clamp(0.0, (len - 1) as f64);
+    // `pc ≥ 0`, so truncation is its floor.
+    let i0 = pc as usize;
+    (i0, (i0 + 1).min(len - 1), (pc - i0 as f64) as f32)
 }
 
 /// 2^23: adding it to `y` in [0, 2^23) rounds `y` to the nearest integer,
@@ -390,18 +408,16 @@ impl ColumnTaps {
                 } else {
                     x0 + x
                 };
-                let u =
-                    spec.origin_px.x + (xs as f64 + (i as f64 + 0.5) / n_u as f64) / spec.scale_u;
+                let u = sample_position(spec.origin_px.x, spec.scale_u, n_u, xs, i);
                 let t = i * tile_w + x;
-                let outside = u < -0.5 || u > src_w as f64 - 0.5;
-                let uc = u.clamp(0.0, (src_w - 1) as f64);
-                let i0 = math::floor(uc) as usize;
+                let outside = is_outside(u, src_w);
+                let (i0, i1, fu) = bilinear_pair(u, src_w);
                 self.outside[t] = outside;
                 self.left[t] = i0 * 3;
-                self.fu[t] = (uc - i0 as f64) as f32;
+                self.fu[t] = fu;
                 if !outside {
                     lo = lo.min(i0 * 3);
-                    hi = hi.max((i0 + 1).min(src_w - 1) * 3);
+                    hi = hi.max(i1 * 3);
                 }
             }
         }
