@@ -17,6 +17,7 @@ mod eval_report;
 mod fig6;
 mod fit_verifier;
 mod light;
+mod occlusion;
 mod overlay;
 mod predict;
 mod range_choice;

@@ -21,6 +21,7 @@ use serde_json::{json, Map, Value};
 use crate::assets::{assets_dir, models_dir};
 use crate::error::CliError;
 use crate::light::LightArgs;
+use crate::occlusion::OcclusionArgs;
 
 /// Thumbnail side on the contact sheet \[px\].
 const THUMB_W: u32 = 320;
@@ -66,6 +67,8 @@ pub struct SynthArgs {
     split: String,
     #[command(flatten)]
     light: LightArgs,
+    #[command(flatten)]
+    occlusion: OcclusionArgs,
 }
 
 /// Runs `bb8 synth`.
@@ -100,7 +103,9 @@ pub fn run(args: &SynthArgs, out: &mut dyn Write) -> Result<(), CliError> {
     } else {
         others
     };
-    let cfg = SceneConfig::lmo().light(args.light.config()?);
+    let cfg = args
+        .occlusion
+        .apply(SceneConfig::lmo().light(args.light.config()?))?;
     let k = cfg.k;
     let (w, h) = (cfg.width, cfg.height);
     let gen = SceneGenerator::new(objects, occluders, backgrounds, cfg)

@@ -21,6 +21,7 @@ use clap::{Args, ValueEnum};
 use crate::assets::{assets_dir, models_dir};
 use crate::error::CliError;
 use crate::light::LightArgs;
+use crate::occlusion::OcclusionArgs;
 use crate::refine_kind::RefineKindArg;
 
 /// Architecture preset of the coarse segmentation net.
@@ -151,6 +152,8 @@ pub struct TrainArgs {
     warm_start: Option<PathBuf>,
     #[command(flatten)]
     light: LightArgs,
+    #[command(flatten)]
+    occlusion: OcclusionArgs,
 }
 
 /// Environment variable that sizes rayon's global pool (read once, at its first use).
@@ -212,9 +215,11 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
         .collect();
     let backgrounds = BackgroundBank::load_dir(&assets.join("backgrounds"))?;
     let occluders = default_occluders(&assets, &assets.join("lmo/models"), &args.objects)?;
-    let cfg = SceneConfig::lmo()
-        .window(WindowRule::default().size_px(args.window_px))
-        .light(args.light.config()?);
+    let cfg = args.occlusion.apply(
+        SceneConfig::lmo()
+            .window(WindowRule::default().size_px(args.window_px))
+            .light(args.light.config()?),
+    )?;
     let distractors = default_distractors(&occluders)?;
     let gen = SceneGenerator::new(objects, occluders, backgrounds, cfg)
         .map_err(CliError::input)?

@@ -14,7 +14,7 @@ use bb8_candle::weights::{
 use bb8_candle::RefineKind;
 use bb8_core::mirror::MirrorPlane;
 use bb8_core::Symmetry;
-use bb8_data::synth::{object_name, Perturbation, SceneGenerator};
+use bb8_data::synth::{object_name, Perturbation, SceneConfig, SceneGenerator};
 use candle_core::{Device, Module, Result, Tensor};
 use candle_nn::VarMap;
 use serde_json::json;
@@ -258,6 +258,11 @@ pub fn train_all(
             // A net started from a weights set trains without norms.
             run_id["norms"] = json!(false);
         }
+        let occl = occlusion_json(gen.config());
+        if occl != occlusion_json(&SceneConfig::lmo()) {
+            // Other occlusion than the default's is another run (older runs' ids stay as they were).
+            run_id["occlusion"] = occl;
+        }
         let run_id = run_id.to_string();
         if let Some(step) = warm {
             warm_started.insert(key.clone(), step);
@@ -361,6 +366,7 @@ pub fn train_all(
             "diffuse": gen.config().light.diffuse,
             "kelvin": gen.config().light.kelvin,
         },
+        "occlusion": occlusion_json(gen.config()),
         "batch": plan.batch,
         "lr": plan.lr,
         "steps": reports.iter().map(|(k, r)| (k.clone(), json!(r.steps_run + r.resumed_from))).collect::<serde_json::Map<_, _>>(),
@@ -385,6 +391,16 @@ pub fn train_all(
         val_proj5,
         wrote: true,
         warm_started,
+    })
+}
+
+/// The occlusion settings of a generator's samples, as the provenance records them.
+fn occlusion_json(cfg: &SceneConfig) -> serde_json::Value {
+    json!({
+        "max_occlusion": cfg.max_occlusion,
+        "max_occluders": cfg.max_occluders,
+        "occluder_prob": cfg.occluder_prob,
+        "cluster_prob": cfg.cluster_prob,
     })
 }
 

@@ -138,6 +138,9 @@ fn every_net_trains_and_the_file_loads() {
     // The new set's provenance carries the one it started from.
     let first_meta = WeightsFile::read(&out).unwrap().meta;
     let again_meta = WeightsFile::read(&again_out).unwrap().meta;
+    let occlusion = &first_meta.provenance["occlusion"];
+    assert_eq!(occlusion["max_occlusion"], SceneConfig::lmo().max_occlusion);
+    assert_eq!(occlusion["cluster_prob"], 0.0);
     assert_eq!(
         again_meta.provenance["warm_start_provenance"],
         first_meta.provenance

@@ -35,6 +35,14 @@ use crate::mesh::Mesh;
 const NO_ID: u16 = 0;
 /// Tries to place occluders so that the object stays visible enough.
 const OCCLUDER_TRIES: usize = 4;
+/// Largest [`SceneConfig::max_occlusion`]: a window's object keeps at least 5 %
+/// of its pixels (BOP scores objects with at least 10 % visible).
+pub const MAX_OCCLUSION: f64 = 0.95;
+/// Largest [`SceneConfig::max_occluders`].
+pub const MAX_OCCLUDERS: usize = 8;
+/// Half the side of the square, as a fraction of the frame's width and height,
+/// in which a clustered frame's object centres are drawn ([`SceneConfig::cluster_prob`]).
+pub const CLUSTER_HALF_SPREAD: f64 = 0.15;
 /// Depth range behind the object over which window clutter is spread \[mm\].
 const CLUTTER_BEHIND_SPREAD_MM: f64 = 400.0;
 
@@ -143,7 +151,8 @@ pub struct SceneConfig {
     pub max_occluders: usize,
     /// Probability that a sample has occluders at all.
     pub occluder_prob: f64,
-    /// Largest hidden fraction of the object (paper §4.4: up to about 60 %).
+    /// Largest hidden fraction of a window's object (paper §4.4: up to about 60 %;
+    /// at most [`MAX_OCCLUSION`]). Frames' occluders are not held to it.
     pub max_occlusion: f64,
     /// Largest number of unlabelled distractors per sample (see
     /// [`SceneGenerator::with_distractors`]).
@@ -152,6 +161,11 @@ pub struct SceneConfig {
     pub distractor_prob: f64,
     /// New tones for distractors (see [`super::recolor`]).
     pub recolor: RecolorConfig,
+    /// Probability that a frame's objects stand close together, as on a cluttered
+    /// table: their image centres are drawn within ±[`CLUSTER_HALF_SPREAD`] of the
+    /// frame's size around one common point, so they overlap and hide each other
+    /// (0, the default, places each one anywhere in the frame).
+    pub cluster_prob: f64,
 }
 
 impl SceneConfig {
@@ -177,7 +191,38 @@ impl SceneConfig {
             max_distractors: 4,
             distractor_prob: 0.8,
             recolor: RecolorConfig::default(),
+            cluster_prob: 0.0,
         }
+    }
+
+    /// Checks the occlusion settings: `occluder_prob`, `distractor_prob` and
+    /// `cluster_prob` are probabilities, `max_occlusion` is in
+    /// 0–[`MAX_OCCLUSION`], at most [`MAX_OCCLUDERS`] occluders.
+    ///
+    /// Errors: a message naming the field that is out of range.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, p) in [
+            ("occluder probability", self.occluder_prob),
+            ("distractor probability", self.distractor_prob),
+            ("cluster probability", self.cluster_prob),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(format!("{name} {p} is not in 0-1"));
+            }
+        }
+        if !(0.0..=MAX_OCCLUSION).contains(&self.max_occlusion) {
+            return Err(format!(
+                "largest occlusion {} is not in 0-{MAX_OCCLUSION}",
+                self.max_occlusion
+            ));
+        }
+        if self.max_occluders > MAX_OCCLUDERS {
+            return Err(format!(
+                "{} occluders per sample: at most {MAX_OCCLUDERS}",
+                self.max_occluders
+            ));
+        }
+        Ok(())
     }
 
     /// Sets the window rule.
@@ -422,6 +467,7 @@ impl SceneGenerator {
                 .map_err(|e| format!("object {}: {e}", o.obj_id))?;
         }
         cfg.light.validate()?;
+        cfg.validate()?;
         let sampler = PoseSampler::new(cfg.poses)?;
         let palette = TargetPalette::from_vertex_colours(
             objects.iter().filter_map(|o| o.mesh.colors_rgb.as_deref()),
@@ -472,12 +518,19 @@ impl SceneGenerator {
         let light = to_lighting(&self.cfg.light.sample(&mut rng));
         let mut instances = Vec::with_capacity(which.len());
         let mut all_masks: Vec<Vec<u8>> = Vec::with_capacity(which.len());
+        // No draw at all when clustering is off, so such frames stay as they were.
+        let cluster = (self.cfg.cluster_prob > 0.0 && rng.chance(self.cfg.cluster_prob))
+            .then(|| (rng.uniform(0.3, 0.7), rng.uniform(0.3, 0.7)));
         for (n, &oi) in which.iter().enumerate() {
             let obj = self.objects.get(oi).ok_or(GeomError::OutOfRange)?;
-            let uv = Point2::new(
-                rng.uniform(0.1, 0.9) * w as f64,
-                rng.uniform(0.1, 0.9) * h as f64,
-            );
+            let (fu, fv) = match cluster {
+                Some((cu, cv)) => (
+                    (cu + rng.uniform(-CLUSTER_HALF_SPREAD, CLUSTER_HALF_SPREAD)).clamp(0.1, 0.9),
+                    (cv + rng.uniform(-CLUSTER_HALF_SPREAD, CLUSTER_HALF_SPREAD)).clamp(0.1, 0.9),
+                ),
+                None => (rng.uniform(0.1, 0.9), rng.uniform(0.1, 0.9)),
+            };
+            let uv = Point2::new(fu * w as f64, fv * h as f64);
             let pose = self.sampler.pose_at(&mut rng, &uv, &self.cfg.k);
             reg.mask.fill(0);
             let cfg = RenderConfig::default()
@@ -1322,6 +1375,60 @@ mod tests {
         let cov = f.coverage(0, 640, 480, 64, 48);
         let covered: f32 = cov.iter().sum::<f32>() * 100.0;
         assert!((covered - inst.px_count_visib as f32).abs() < 1.0);
+    }
+
+    #[test]
+    fn clustered_frames_put_the_objects_together() {
+        let cube = || cube(Symmetry::None);
+        let with = |cluster_prob: f64| {
+            let mut cfg = SceneConfig::lmo().augment(AugmentConfig::none());
+            cfg.cluster_prob = cluster_prob;
+            SceneGenerator::new(
+                vec![cube(), cube(), cube()],
+                vec![],
+                BackgroundBank::default(),
+                cfg,
+            )
+            .unwrap()
+        };
+        // The largest distance between two of a frame's object centres in the image [px].
+        let spread = |f: &FrameSample| {
+            let uv: Vec<Point2<f64>> = f
+                .instances
+                .iter()
+                .map(|i| {
+                    SceneConfig::lmo()
+                        .k
+                        .project_unchecked(&Point3::from(i.pose.cam_t_obj))
+                })
+                .collect();
+            let mut d: f64 = 0.0;
+            for a in &uv {
+                for b in &uv {
+                    d = d.max((a - b).norm());
+                }
+            }
+            d
+        };
+        let (apart, together) = (with(0.0), with(1.0));
+        // The square's diagonal bounds a clustered frame; spread-out frames exceed it often.
+        let bound = 2.0 * CLUSTER_HALF_SPREAD * (640.0f64.hypot(480.0));
+        let mut wider = 0;
+        for i in 0..20 {
+            let f = together.frame(7, i, &[0, 1, 2]).unwrap();
+            assert!(spread(&f) <= bound + 1e-6, "frame {i}: {}", spread(&f));
+            if spread(&apart.frame(7, i, &[0, 1, 2]).unwrap()) > bound {
+                wider += 1;
+            }
+        }
+        assert!(wider >= 5, "only {wider} of 20 spread-out frames are wider");
+        let mut bad = SceneConfig::lmo();
+        bad.max_occlusion = 0.99;
+        assert!(
+            SceneGenerator::new(vec![cube()], vec![], BackgroundBank::default(), bad)
+                .unwrap_err()
+                .contains("largest occlusion")
+        );
     }
 
     fn cluttered(max_distractors: usize) -> SceneGenerator {

@@ -1,0 +1,79 @@
+//! The occlusion options that `bb8 train` and `bb8 synth` share.
+
+use bb8_data::synth::SceneConfig;
+use clap::Args;
+
+use crate::error::CliError;
+
+/// How much of the objects other things hide in synthetic samples (see
+/// `bb8_data::synth::SceneConfig`).
+#[derive(Debug, Args)]
+pub struct OcclusionArgs {
+    /// Largest fraction of a pose-net window's object that occluders may hide, 0-0.95
+    /// [default: 0.6]
+    #[arg(long, value_name = "FRACTION")]
+    max_occlusion: Option<f64>,
+    /// Largest number of occluders pasted in front of an object, 0-8 [default: 2]
+    #[arg(long, value_name = "N")]
+    max_occluders: Option<usize>,
+    /// Probability that a sample has occluders, 0-1 [default: 0.6]
+    #[arg(long, value_name = "P")]
+    occluder_prob: Option<f64>,
+    /// Probability that a segmentation frame's objects stand close together and hide each
+    /// other, as on a cluttered table, 0-1 [default: 0]
+    #[arg(long, value_name = "P")]
+    cluster_prob: Option<f64>,
+}
+
+impl OcclusionArgs {
+    /// `cfg` with these options applied, checked.
+    pub fn apply(&self, mut cfg: SceneConfig) -> Result<SceneConfig, CliError> {
+        if let Some(v) = self.max_occlusion {
+            cfg.max_occlusion = v;
+        }
+        if let Some(v) = self.max_occluders {
+            cfg.max_occluders = v;
+        }
+        if let Some(v) = self.occluder_prob {
+            cfg.occluder_prob = v;
+        }
+        if let Some(v) = self.cluster_prob {
+            cfg.cluster_prob = v;
+        }
+        cfg.validate().map_err(|e| {
+            CliError::input(format!(
+                "--max-occlusion / --max-occluders / --occluder-prob / --cluster-prob: {e}"
+            ))
+        })?;
+        Ok(cfg)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    fn args(max_occlusion: f64, cluster_prob: f64) -> OcclusionArgs {
+        OcclusionArgs {
+            max_occlusion: Some(max_occlusion),
+            max_occluders: Some(3),
+            occluder_prob: None,
+            cluster_prob: Some(cluster_prob),
+        }
+    }
+
+    #[test]
+    fn options_set_the_config_and_bad_ones_say_which() {
+        let cfg = args(0.85, 0.5).apply(SceneConfig::lmo()).unwrap();
+        assert_eq!(
+            (cfg.max_occlusion, cfg.max_occluders, cfg.cluster_prob),
+            (0.85, 3, 0.5)
+        );
+        assert_eq!(cfg.occluder_prob, SceneConfig::lmo().occluder_prob);
+        let e = args(0.99, 0.5).apply(SceneConfig::lmo()).unwrap_err();
+        assert!(e.to_string().contains("largest occlusion 0.99"), "{e}");
+        let e = args(0.5, f64::NAN).apply(SceneConfig::lmo()).unwrap_err();
+        assert!(e.to_string().contains("cluster probability"), "{e}");
+    }
+}
