@@ -133,6 +133,18 @@ fn synth_and_train_reject_bad_input_without_leaving_files() {
         1,
     );
     assert!(err.contains("--count"), "{err}");
+    let err = one_error_line(
+        &bb8(&[
+            "synth",
+            "--max-occlusion",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+        ]),
+        1,
+    );
+    assert!(err.contains("largest occlusion 2"), "{err}");
+    assert!(!out.exists());
     let w = out.with_extension("safetensors");
     let err = one_error_line(
         &bb8(&[
@@ -147,6 +159,19 @@ fn synth_and_train_reject_bad_input_without_leaving_files() {
         1,
     );
     assert!(err.contains("--batch"), "{err}");
+    let err = one_error_line(
+        &bb8(&[
+            "train",
+            "--objects",
+            "1",
+            "--out",
+            w.to_str().unwrap(),
+            "--cluster-prob",
+            "1.5",
+        ]),
+        1,
+    );
+    assert!(err.contains("cluster probability 1.5"), "{err}");
     let err = one_error_line(
         &bb8(&[
             "train",
