@@ -146,45 +146,26 @@ fn synth_and_train_reject_bad_input_without_leaving_files() {
     assert!(err.contains("largest occlusion 2"), "{err}");
     assert!(!out.exists());
     let w = out.with_extension("safetensors");
-    let err = one_error_line(
-        &bb8(&[
-            "train",
-            "--objects",
-            "1",
-            "--out",
-            w.to_str().unwrap(),
-            "--batch",
-            "0",
-        ]),
-        1,
-    );
-    assert!(err.contains("--batch"), "{err}");
-    let err = one_error_line(
-        &bb8(&[
-            "train",
-            "--objects",
-            "1",
-            "--out",
-            w.to_str().unwrap(),
-            "--cluster-prob",
-            "1.5",
-        ]),
-        1,
-    );
-    assert!(err.contains("cluster probability 1.5"), "{err}");
-    let err = one_error_line(
-        &bb8(&[
-            "train",
-            "--objects",
-            "1",
-            "--out",
-            "/nonexistent-dir/x.safetensors",
-        ]),
-        1,
-    );
-    assert!(err.contains("/nonexistent-dir"), "{err}");
-    one_error_line(&bb8(&["train", "--out", w.to_str().unwrap()]), 2);
-    assert!(!w.exists());
+    let w = w.to_str().unwrap();
+    // Each bad train option, with what its one error line must name.
+    for (bad, names) in [
+        (["--out", w, "--batch", "0"], "--batch"),
+        (
+            ["--out", w, "--cluster-prob", "1.5"],
+            "cluster probability 1.5",
+        ),
+        (
+            ["--out", "/nonexistent-dir/x.safetensors", "--batch", "4"],
+            "/nonexistent-dir",
+        ),
+    ] {
+        let mut args = vec!["train", "--objects", "1"];
+        args.extend(bad);
+        let err = one_error_line(&bb8(&args), 1);
+        assert!(err.contains(names), "{bad:?}: {err}");
+    }
+    one_error_line(&bb8(&["train", "--out", w]), 2);
+    assert!(!Path::new(w).exists());
 }
 
 #[test]
