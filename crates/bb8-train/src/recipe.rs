@@ -212,6 +212,9 @@ pub fn train_all(
             );
         }
     }
+    // Other occlusion than the default's makes another run (older runs' ids stay as they were).
+    let occlusion_id =
+        Some(occlusion_json(gen.config())).filter(|o| *o != occlusion_json(&SceneConfig::lmo()));
     for key in keys {
         if plan.only.as_ref().is_some_and(|o| !o.contains(&key)) {
             continue;
@@ -258,10 +261,8 @@ pub fn train_all(
             // A net started from a weights set trains without norms.
             run_id["norms"] = json!(false);
         }
-        let occl = occlusion_json(gen.config());
-        if occl != occlusion_json(&SceneConfig::lmo()) {
-            // Other occlusion than the default's is another run (older runs' ids stay as they were).
-            run_id["occlusion"] = occl;
+        if let Some(o) = &occlusion_id {
+            run_id["occlusion"] = o.clone();
         }
         let run_id = run_id.to_string();
         if let Some(step) = warm {
