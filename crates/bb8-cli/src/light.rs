@@ -7,7 +7,8 @@ use crate::error::CliError;
 
 /// Ranges of the random light of synthetic renders (see
 /// `bb8_data::synth::LightConfig`; a surface's colour is its vertex colour
-/// times ambient + diffuse · cos(angle to the light), clamped to 255).
+/// times ambient + diffuse · cos(angle to the light), plus 255 · specular ·
+/// cos(angle to the half-way vector)^shininess, clamped to 255).
 #[derive(Debug, Args)]
 pub struct LightArgs {
     /// Range of the ambient light intensity, LOW,HIGH [default: 0.25,0.6]
@@ -16,6 +17,14 @@ pub struct LightArgs {
     /// Range of the directional light intensity, LOW,HIGH [default: 0.3,0.9]
     #[arg(long, value_name = "LOW,HIGH", value_parser = parse_range)]
     light_diffuse: Option<(f64, f64)>,
+    /// Range of the highlight intensity (fraction of 255, Blinn-Phong),
+    /// LOW,HIGH [default: 0,0: no highlights]
+    #[arg(long, value_name = "LOW,HIGH", value_parser = parse_range)]
+    light_specular: Option<(f64, f64)>,
+    /// Range of the highlight exponent, drawn log-uniformly (larger is
+    /// sharper), LOW,HIGH [default: 4,64]
+    #[arg(long, value_name = "LOW,HIGH", value_parser = parse_range)]
+    light_shininess: Option<(f64, f64)>,
 }
 
 impl LightArgs {
@@ -28,8 +37,14 @@ impl LightArgs {
         if let Some(r) = self.light_diffuse {
             cfg.diffuse = r;
         }
+        if let Some(r) = self.light_specular {
+            cfg.specular = r;
+        }
+        if let Some(r) = self.light_shininess {
+            cfg.shininess = r;
+        }
         cfg.validate()
-            .map_err(|e| CliError::input(format!("--light-ambient / --light-diffuse: {e}")))?;
+            .map_err(|e| CliError::input(format!("light options: {e}")))?;
         Ok(cfg)
     }
 }
@@ -60,16 +75,37 @@ mod tests {
         assert!(parse_range("0.3,a")
             .unwrap_err()
             .contains("`a` is not a number"));
-        let args = LightArgs {
-            light_ambient: Some((0.9, 0.2)),
+        let none = LightArgs {
+            light_ambient: None,
             light_diffuse: None,
+            light_specular: None,
+            light_shininess: None,
         };
-        assert!(args.config().is_err());
+        assert_eq!(none.config().unwrap(), LightConfig::default());
+        for bad in [
+            LightArgs {
+                light_ambient: Some((0.9, 0.2)),
+                ..none
+            },
+            LightArgs {
+                light_specular: Some((0.0, 5.0)),
+                ..none
+            },
+            LightArgs {
+                light_shininess: Some((0.0, 8.0)),
+                ..none
+            },
+        ] {
+            assert!(bad.config().is_err(), "{bad:?}");
+        }
         let args = LightArgs {
             light_ambient: Some((0.3, 0.9)),
             light_diffuse: Some((0.2, 1.0)),
+            light_specular: Some((0.1, 0.5)),
+            light_shininess: Some((8.0, 32.0)),
         };
         let cfg = args.config().unwrap();
         assert_eq!((cfg.ambient, cfg.diffuse), ((0.3, 0.9), (0.2, 1.0)));
+        assert_eq!((cfg.specular, cfg.shininess), ((0.1, 0.5), (8.0, 32.0)));
     }
 }

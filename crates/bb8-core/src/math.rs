@@ -37,6 +37,12 @@ pub fn acos_clamped(x: f64) -> f64 {
     libm::acos(x.clamp(-1.0, 1.0))
 }
 
+/// `x` raised to the power `y`.
+#[inline]
+pub fn powf(x: f64, y: f64) -> f64 {
+    libm::pow(x, y)
+}
+
 /// Largest integer ≤ x.
 #[inline]
 pub fn floor(x: f64) -> f64 {

@@ -27,7 +27,7 @@ use bb8_core::render::Lighting;
 use bb8_core::{render, MeshRef, RenderConfig, RenderTarget};
 use bb8_data::bop::{read_scene_camera, read_scene_gt};
 use bb8_data::ply::read_ply;
-use bb8_data::synth::{Light, LightConfig, Pcg32};
+use bb8_data::synth::{LightConfig, Pcg32};
 use bb8_data::Mesh;
 use serde_json::{json, Value};
 
@@ -220,11 +220,10 @@ fn main() -> R<()> {
             let (w, h) = (real.width() as usize, real.height() as usize);
             let n = w * h;
             let k = cams[&im_id].intrinsics;
-            let light = match light_seed {
-                None => Light::default(),
+            let lighting = match light_seed {
+                None => Lighting::default(),
                 Some(s) => LightConfig::default().sample(&mut Pcg32::new(s ^ u64::from(im_id), 7)),
             };
-            let lighting = Lighting::new(light.dir_cam, light.ambient_rgb, light.diffuse_rgb);
             let mut depth = vec![0f32; n];
             let mut rgb = vec![0u8; 3 * n];
             let mut ids = vec![0u16; n];

@@ -14,7 +14,7 @@ use bb8_candle::weights::{
 use bb8_candle::RefineKind;
 use bb8_core::mirror::MirrorPlane;
 use bb8_core::Symmetry;
-use bb8_data::synth::{object_name, Perturbation, SceneConfig, SceneGenerator};
+use bb8_data::synth::{object_name, LightConfig, Perturbation, SceneConfig, SceneGenerator};
 use candle_core::{Device, Module, Result, Tensor};
 use candle_nn::VarMap;
 use serde_json::json;
@@ -212,9 +212,12 @@ pub fn train_all(
             );
         }
     }
-    // Other occlusion than the default's makes another run (older runs' ids stay as they were).
+    // Other occlusion or light than the default's makes another run (older
+    // runs' ids stay as they were).
     let occlusion_id =
         Some(occlusion_json(gen.config())).filter(|o| *o != occlusion_json(&SceneConfig::lmo()));
+    let light_id = Some(light_json(&gen.config().light))
+        .filter(|l| *l != light_json(&SceneConfig::lmo().light));
     for key in keys {
         if plan.only.as_ref().is_some_and(|o| !o.contains(&key)) {
             continue;
@@ -263,6 +266,9 @@ pub fn train_all(
         }
         if let Some(o) = &occlusion_id {
             run_id["occlusion"] = o.clone();
+        }
+        if let Some(l) = &light_id {
+            run_id["light"] = l.clone();
         }
         let run_id = run_id.to_string();
         if let Some(step) = warm {
@@ -362,11 +368,7 @@ pub fn train_all(
     meta.provenance = json!({
         "data": "synthetic renders of the object meshes on bundled background photos (bb8-data synth)",
         "seed": plan.seed,
-        "light": {
-            "ambient": gen.config().light.ambient,
-            "diffuse": gen.config().light.diffuse,
-            "kelvin": gen.config().light.kelvin,
-        },
+        "light": light_json(&gen.config().light),
         "occlusion": occlusion_json(gen.config()),
         "batch": plan.batch,
         "lr": plan.lr,
@@ -393,6 +395,22 @@ pub fn train_all(
         wrote: true,
         warm_started,
     })
+}
+
+/// The light ranges of a generator's samples, as the provenance records
+/// them (the highlight ranges only when there are highlights, so sets
+/// without them read as before).
+fn light_json(cfg: &LightConfig) -> serde_json::Value {
+    let mut light = json!({
+        "ambient": cfg.ambient,
+        "diffuse": cfg.diffuse,
+        "kelvin": cfg.kelvin,
+    });
+    if cfg.has_highlights() {
+        light["specular"] = json!(cfg.specular);
+        light["shininess"] = json!(cfg.shininess);
+    }
+    light
 }
 
 /// The occlusion settings of a generator's samples, as the provenance records them.

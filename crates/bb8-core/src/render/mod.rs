@@ -3,7 +3,8 @@
 //! full image or a crop window, with no heap use.
 //!
 //! Pipeline per triangle: object → camera frame (`ObjToCam`), optional
-//! back- or front-face culling (3D facing test), Lambert shading at the
+//! back- or front-face culling (3D facing test), Lambert (plus optional
+//! Blinn–Phong highlight) shading at the
 //! vertices, clipping against the near plane z = `near_mm` (and, for
 //! vertices projecting absurdly far, against a guard band), projection with
 //! the window's [`Intrinsics`], then scan conversion with exact integer edge

@@ -1,7 +1,9 @@
 //! Random lighting for synthetic renders: an ambient term plus one
-//! directional light whose colour follows a black-body colour temperature.
+//! directional light whose colour follows a black-body colour temperature,
+//! optionally with a Blinn–Phong highlight (`bb8_core::render::Lighting`).
 
 use bb8_core::nalgebra::Vector3;
+use bb8_core::render::Lighting;
 
 use super::rng::Pcg32;
 
@@ -43,28 +45,6 @@ pub fn blackbody_rgb(kelvin: f64) -> [f64; 3] {
     last.1
 }
 
-/// One lighting condition, in the camera frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Light {
-    /// Unit vector from the surface towards the light, camera frame.
-    pub dir_cam: Vector3<f64>,
-    /// Ambient intensity per channel (multiplies the vertex colour).
-    pub ambient_rgb: [f64; 3],
-    /// Directional intensity per channel (multiplies colour × max(0, n·l)).
-    pub diffuse_rgb: [f64; 3],
-}
-
-impl Default for Light {
-    /// A neutral head light: ambient 0.4, diffuse 0.6 from the camera.
-    fn default() -> Self {
-        Self {
-            dir_cam: Vector3::new(0.0, 0.0, -1.0),
-            ambient_rgb: [0.4; 3],
-            diffuse_rgb: [0.6; 3],
-        }
-    }
-}
-
 /// Ranges for random lights.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[non_exhaustive]
@@ -78,6 +58,12 @@ pub struct LightConfig {
     /// Largest angle between the light direction and the direction back to the
     /// camera \[deg\]; lights from behind the object are not drawn.
     pub max_angle_from_camera_deg: f64,
+    /// Highlight intensity range (fraction of 255, tinted like the light);
+    /// `(0, 0)`, the default, renders no highlights and draws nothing more
+    /// from the random stream, so frames stay as they were without them.
+    pub specular: (f64, f64),
+    /// Blinn–Phong exponent range of the highlights (drawn log-uniformly).
+    pub shininess: (f64, f64),
 }
 
 impl Default for LightConfig {
@@ -90,20 +76,33 @@ impl Default for LightConfig {
             diffuse: (0.3, 0.9),
             kelvin: (3000.0, 8000.0),
             max_angle_from_camera_deg: 75.0,
+            specular: (0.0, 0.0),
+            shininess: DEFAULT_SHININESS_RANGE,
         }
     }
 }
+
+/// Default exponent range of highlights: broad sheens (4) to tight glints (64).
+pub const DEFAULT_SHININESS_RANGE: (f64, f64) = (4.0, 64.0);
+
+/// Largest highlight exponent [`LightConfig::validate`] accepts.
+pub const MAX_SHININESS: f64 = 1000.0;
 
 /// Largest ambient or directional intensity [`LightConfig::validate`]
 /// accepts: 4 saturates any surface colour but the darkest.
 pub const MAX_LIGHT_INTENSITY: f64 = 4.0;
 
 impl LightConfig {
-    /// Checks the ranges: intensities finite with `0 ≤ lo ≤ hi ≤`
-    /// [`MAX_LIGHT_INTENSITY`], temperatures `0 < lo ≤ hi`, the angle in
-    /// 0–90°.
+    /// Checks the ranges: intensities (ambient, diffuse, specular) finite
+    /// with `0 ≤ lo ≤ hi ≤` [`MAX_LIGHT_INTENSITY`], temperatures
+    /// `0 < lo ≤ hi`, exponents `1 ≤ lo ≤ hi ≤` [`MAX_SHININESS`], the angle
+    /// in 0–90°.
     pub fn validate(&self) -> Result<(), String> {
-        for (name, (lo, hi)) in [("ambient", self.ambient), ("diffuse", self.diffuse)] {
+        for (name, (lo, hi)) in [
+            ("ambient", self.ambient),
+            ("diffuse", self.diffuse),
+            ("specular", self.specular),
+        ] {
             if !(lo.is_finite()
                 && hi.is_finite()
                 && 0.0 <= lo
@@ -121,6 +120,12 @@ impl LightConfig {
                 "colour temperature range {k0},{k1} K: needs 0 < low <= high"
             ));
         }
+        let (s0, s1) = self.shininess;
+        if !(s0.is_finite() && s1.is_finite() && 1.0 <= s0 && s0 <= s1 && s1 <= MAX_SHININESS) {
+            return Err(format!(
+                "highlight exponent range {s0},{s1}: needs 1 <= low <= high <= {MAX_SHININESS}"
+            ));
+        }
         let a = self.max_angle_from_camera_deg;
         if !(0.0..=90.0).contains(&a) {
             return Err(format!("light angle {a} deg: needs 0-90"));
@@ -128,8 +133,13 @@ impl LightConfig {
         Ok(())
     }
 
+    /// Whether these ranges draw highlights.
+    pub fn has_highlights(&self) -> bool {
+        self.specular.1 > 0.0
+    }
+
     /// Draws a light.
-    pub fn sample(&self, rng: &mut Pcg32) -> Light {
+    pub fn sample(&self, rng: &mut Pcg32) -> Lighting {
         // Uniform on the spherical cap around the direction back to the camera (−z).
         let cos_max = self.max_angle_from_camera_deg.to_radians().cos();
         let cos_t = rng.uniform(cos_max, 1.0);
@@ -139,11 +149,18 @@ impl LightConfig {
         let tint = blackbody_rgb(rng.uniform(self.kelvin.0, self.kelvin.1));
         let a = rng.uniform(self.ambient.0, self.ambient.1);
         let d = rng.uniform(self.diffuse.0, self.diffuse.1);
-        Light {
+        let lighting = Lighting::new(
             dir_cam,
-            ambient_rgb: [a * tint[0], a * tint[1], a * tint[2]],
-            diffuse_rgb: [d * tint[0], d * tint[1], d * tint[2]],
+            [a * tint[0], a * tint[1], a * tint[2]],
+            [d * tint[0], d * tint[1], d * tint[2]],
+        );
+        if !self.has_highlights() {
+            return lighting;
         }
+        let sp = rng.uniform(self.specular.0, self.specular.1);
+        let (ln0, ln1) = (self.shininess.0.ln(), self.shininess.1.ln());
+        let shininess = rng.uniform(ln0, ln1).exp();
+        lighting.with_specular([sp * tint[0], sp * tint[1], sp * tint[2]], shininess)
     }
 }
 
@@ -189,6 +206,18 @@ mod tests {
                 max_angle_from_camera_deg: 120.0,
                 ..LightConfig::default()
             },
+            LightConfig {
+                specular: (0.5, 0.2),
+                ..LightConfig::default()
+            },
+            LightConfig {
+                shininess: (0.5, 8.0),
+                ..LightConfig::default()
+            },
+            LightConfig {
+                shininess: (8.0, f64::INFINITY),
+                ..LightConfig::default()
+            },
         ];
         for cfg in bad {
             assert!(cfg.validate().is_err(), "{cfg:?}");
@@ -208,6 +237,30 @@ mod tests {
                 .ambient_rgb
                 .iter()
                 .all(|&v| (0.0..=cfg.ambient.1).contains(&v)));
+            assert_eq!(l.specular_rgb, [0.0; 3]);
+        }
+    }
+
+    #[test]
+    fn highlights_are_drawn_only_when_asked_for() {
+        let plain = LightConfig::default();
+        let shiny = LightConfig {
+            specular: (0.2, 0.8),
+            shininess: (4.0, 64.0),
+            ..plain
+        };
+        assert!(shiny.validate().is_ok() && shiny.has_highlights() && !plain.has_highlights());
+        let (mut r0, mut r1) = (Pcg32::new(5, 1), Pcg32::new(5, 1));
+        for _ in 0..200 {
+            let (a, b) = (plain.sample(&mut r0), shiny.sample(&mut r1));
+            // The same Lambert part; the highlight in range, tinted like the light.
+            assert_eq!((a.dir_cam, a.ambient_rgb), (b.dir_cam, b.ambient_rgb));
+            let sp = b.specular_rgb.iter().copied().fold(0.0, f64::max);
+            assert!((0.2..=0.8).contains(&sp), "{sp}");
+            assert!((4.0..=64.0).contains(&b.shininess), "{}", b.shininess);
+            // Without highlights nothing more is drawn; with them, two uniforms.
+            r0.next_f64();
+            r0.next_f64();
         }
     }
 }

@@ -15,7 +15,7 @@ pub mod window;
 
 pub use augment::{augment, AugmentConfig};
 pub use background::BackgroundBank;
-pub use lighting::{Light, LightConfig, MAX_LIGHT_INTENSITY};
+pub use lighting::{LightConfig, DEFAULT_SHININESS_RANGE, MAX_LIGHT_INTENSITY, MAX_SHININESS};
 pub use objects::{default_distractors, default_occluders, load_bop_objects, object_name};
 pub use primitives::primitive_distractors;
 pub use recolor::{RecolorConfig, TargetPalette};

@@ -515,7 +515,7 @@ impl SceneGenerator {
         let (w, h) = (self.cfg.width, self.cfg.height);
         let mut reg = Region::new(w, h, self.cfg.k);
         self.background(&mut rng, &mut reg);
-        let light = to_lighting(&self.cfg.light.sample(&mut rng));
+        let light = self.cfg.light.sample(&mut rng);
         let mut instances = Vec::with_capacity(which.len());
         let mut all_masks: Vec<Vec<u8>> = Vec::with_capacity(which.len());
         // No draw at all when clustering is off, so such frames stay as they were.
@@ -717,7 +717,7 @@ impl SceneGenerator {
         // The photo crop is drawn now (the same draws as a frame's) but
         // painted only under the window's footprint, once that is known.
         let bg = self.backgrounds.draw(rng, n, n);
-        let light = to_lighting(&self.cfg.light.sample(rng));
+        let light = self.cfg.light.sample(rng);
         let cfg = RenderConfig::default().lighting(light).object_id(1);
         {
             let mesh = obj.mesh_ref()?;
@@ -1119,10 +1119,6 @@ fn footprint(origin: &Point2<f64>, side: f64, n: usize) -> PixelRect {
 fn plane_of(s: &Symmetry) -> bb8_core::mirror::MirrorPlane {
     s.axis()
         .map_or(bb8_core::mirror::MirrorPlane::X, |a| a.mirror)
-}
-
-fn to_lighting(l: &super::lighting::Light) -> Lighting {
-    Lighting::new(l.dir_cam, l.ambient_rgb, l.diffuse_rgb)
 }
 
 /// BOP `[x, y, w, h]` box of the pixels where `hit(i)`, or −1s when none;
