@@ -6,8 +6,9 @@
 //! back- or front-face culling (3D facing test), Lambert shading (plus an
 //! optional Blinn–Phong highlight) at the vertices, clipping against the
 //! near plane z = `near_mm` (and, for vertices projecting absurdly far,
-//! against a guard band), projection with the window's [`Intrinsics`], then scan conversion with exact integer edge
-//! functions, the top-left fill rule, pixel-centre sampling (the centre of
+//! against a guard band), projection with the window's [`Intrinsics`], then
+//! scan conversion with exact integer edge functions, the top-left fill
+//! rule, pixel-centre sampling (the centre of
 //! pixel (u, v) is at integer (u, v), as in [`crate::camera`]) and
 //! perspective-correct interpolation of depth and colour (see `raster`).
 //!
