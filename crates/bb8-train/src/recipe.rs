@@ -480,3 +480,21 @@ fn validate_corners(
         ok as f64 / total as f64
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn light_record_names_highlights_only_when_there_are_some() {
+        let plain = SceneConfig::lmo().light;
+        assert!(light_json(&plain).get("specular").is_none());
+        let mut shiny = plain;
+        shiny.specular = (0.0, 0.6);
+        let rec = light_json(&shiny);
+        assert_eq!(rec["specular"], json!([0.0, 0.6]));
+        assert_eq!(rec["shininess"], json!(shiny.shininess));
+        // So a run with highlights gets another checkpoint identity.
+        assert_ne!(rec, light_json(&plain));
+    }
+}

@@ -141,6 +141,10 @@ fn every_net_trains_and_the_file_loads() {
     let occlusion = &first_meta.provenance["occlusion"];
     assert_eq!(occlusion["max_occlusion"], SceneConfig::lmo().max_occlusion);
     assert_eq!(occlusion["cluster_prob"], 0.0);
+    // The default light has no highlights, so its record reads as before them.
+    let light = &first_meta.provenance["light"];
+    assert_eq!(light["ambient"][1], 0.6);
+    assert!(light.get("specular").is_none(), "{light}");
     assert_eq!(
         again_meta.provenance["warm_start_provenance"],
         first_meta.provenance
