@@ -155,6 +155,14 @@ fn synth_and_train_reject_bad_input_without_leaving_files() {
             "cluster probability 1.5",
         ),
         (
+            ["--out", w, "--light-specular", "0,9"],
+            "specular light range 0,9",
+        ),
+        (
+            ["--out", w, "--light-shininess", "0.5,8"],
+            "highlight exponent range 0.5,8",
+        ),
+        (
             ["--out", "/nonexistent-dir/x.safetensors", "--batch", "4"],
             "/nonexistent-dir",
         ),

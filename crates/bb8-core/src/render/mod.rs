@@ -8,9 +8,9 @@
 //! near plane z = `near_mm` (and, for vertices projecting absurdly far,
 //! against a guard band), projection with the window's [`Intrinsics`], then
 //! scan conversion with exact integer edge functions, the top-left fill
-//! rule, pixel-centre sampling (the centre of
-//! pixel (u, v) is at integer (u, v), as in [`crate::camera`]) and
-//! perspective-correct interpolation of depth and colour (see `raster`).
+//! rule, pixel-centre sampling (the centre of pixel (u, v) is at integer
+//! (u, v), as in [`crate::camera`]) and perspective-correct interpolation of
+//! depth and colour (see `raster`).
 //!
 //! A crop window is rendered by passing `k.crop(u0, v0, scale)`: with
 //! `scale = 1` and integer `u0, v0` it shows exactly the pixels of the full
