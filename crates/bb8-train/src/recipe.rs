@@ -213,11 +213,24 @@ pub fn train_all(
         }
     }
     // Other occlusion or light than the default's makes another run (older
-    // runs' ids stay as they were).
-    let occlusion_id =
-        Some(occlusion_json(gen.config())).filter(|o| *o != occlusion_json(&SceneConfig::lmo()));
-    let light_id = Some(light_json(&gen.config().light))
-        .filter(|l| *l != light_json(&SceneConfig::lmo().light));
+    // runs' ids stay as they were): those records join each net's id.
+    let default = SceneConfig::lmo();
+    let sample_ids: Vec<(&str, serde_json::Value)> = [
+        (
+            "occlusion",
+            occlusion_json(gen.config()),
+            occlusion_json(&default),
+        ),
+        (
+            "light",
+            light_json(&gen.config().light),
+            light_json(&default.light),
+        ),
+    ]
+    .into_iter()
+    .filter(|(_, record, default)| record != default)
+    .map(|(key, record, _)| (key, record))
+    .collect();
     for key in keys {
         if plan.only.as_ref().is_some_and(|o| !o.contains(&key)) {
             continue;
@@ -264,11 +277,8 @@ pub fn train_all(
             // A net started from a weights set trains without norms.
             run_id["norms"] = json!(false);
         }
-        if let Some(o) = &occlusion_id {
-            run_id["occlusion"] = o.clone();
-        }
-        if let Some(l) = &light_id {
-            run_id["light"] = l.clone();
+        for (k, record) in &sample_ids {
+            run_id[*k] = record.clone();
         }
         let run_id = run_id.to_string();
         if let Some(step) = warm {

@@ -98,19 +98,16 @@ impl LightConfig {
     /// `0 < lo ≤ hi`, exponents `1 ≤ lo ≤ hi ≤` [`MAX_SHININESS`], the angle
     /// in 0–90°.
     pub fn validate(&self) -> Result<(), String> {
-        for (name, (lo, hi)) in [
-            ("ambient", self.ambient),
-            ("diffuse", self.diffuse),
-            ("specular", self.specular),
+        // Each bounded range: its name, (low, high), and the bounds it must keep.
+        for (name, (lo, hi), min, max) in [
+            ("ambient light", self.ambient, 0.0, MAX_LIGHT_INTENSITY),
+            ("diffuse light", self.diffuse, 0.0, MAX_LIGHT_INTENSITY),
+            ("specular light", self.specular, 0.0, MAX_LIGHT_INTENSITY),
+            ("highlight exponent", self.shininess, 1.0, MAX_SHININESS),
         ] {
-            if !(lo.is_finite()
-                && hi.is_finite()
-                && 0.0 <= lo
-                && lo <= hi
-                && hi <= MAX_LIGHT_INTENSITY)
-            {
+            if !(lo.is_finite() && hi.is_finite() && min <= lo && lo <= hi && hi <= max) {
                 return Err(format!(
-                    "{name} light range {lo},{hi}: needs 0 <= low <= high <= {MAX_LIGHT_INTENSITY}"
+                    "{name} range {lo},{hi}: needs {min} <= low <= high <= {max}"
                 ));
             }
         }
@@ -118,12 +115,6 @@ impl LightConfig {
         if !(k0.is_finite() && k1.is_finite() && 0.0 < k0 && k0 <= k1) {
             return Err(format!(
                 "colour temperature range {k0},{k1} K: needs 0 < low <= high"
-            ));
-        }
-        let (s0, s1) = self.shininess;
-        if !(s0.is_finite() && s1.is_finite() && 1.0 <= s0 && s0 <= s1 && s1 <= MAX_SHININESS) {
-            return Err(format!(
-                "highlight exponent range {s0},{s1}: needs 1 <= low <= high <= {MAX_SHININESS}"
             ));
         }
         let a = self.max_angle_from_camera_deg;
