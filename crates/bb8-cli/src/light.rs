@@ -25,6 +25,10 @@ pub struct LightArgs {
     /// sharper), LOW,HIGH [default: 4,64]
     #[arg(long, value_name = "LOW,HIGH", value_parser = parse_range)]
     light_shininess: Option<(f64, f64)>,
+    /// Largest relative change of each colour channel of a target's surface, drawn per
+    /// object, 0-0.5 [default: 0: none]
+    #[arg(long, value_name = "FRACTION")]
+    object_tint: Option<f64>,
 }
 
 impl LightArgs {
@@ -42,6 +46,9 @@ impl LightArgs {
         }
         if let Some(r) = self.light_shininess {
             cfg.shininess = r;
+        }
+        if let Some(t) = self.object_tint {
+            cfg.object_tint = t;
         }
         cfg.validate()
             .map_err(|e| CliError::input(format!("light options: {e}")))?;
@@ -80,6 +87,7 @@ mod tests {
             light_diffuse: None,
             light_specular: None,
             light_shininess: None,
+            object_tint: None,
         };
         assert_eq!(none.config().unwrap(), LightConfig::default());
         for bad in [
@@ -95,6 +103,10 @@ mod tests {
                 light_shininess: Some((0.0, 8.0)),
                 ..none
             },
+            LightArgs {
+                object_tint: Some(0.7),
+                ..none
+            },
         ] {
             assert!(bad.config().is_err(), "{bad:?}");
         }
@@ -103,9 +115,11 @@ mod tests {
             light_diffuse: Some((0.2, 1.0)),
             light_specular: Some((0.1, 0.5)),
             light_shininess: Some((8.0, 32.0)),
+            object_tint: Some(0.2),
         };
         let cfg = args.config().unwrap();
         assert_eq!((cfg.ambient, cfg.diffuse), ((0.3, 0.9), (0.2, 1.0)));
+        assert_eq!(cfg.object_tint, 0.2);
         assert_eq!((cfg.specular, cfg.shininess), ((0.1, 0.5), (8.0, 32.0)));
     }
 }

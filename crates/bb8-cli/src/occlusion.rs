@@ -23,6 +23,13 @@ pub struct OcclusionArgs {
     /// other, as on a cluttered table, 0-1 [default: 0]
     #[arg(long, value_name = "P")]
     cluster_prob: Option<f64>,
+    /// Largest number of unlabelled clutter meshes per sample (anywhere in a frame, behind
+    /// the object in a window), 0-32 [default: 4]
+    #[arg(long, value_name = "N")]
+    max_distractors: Option<usize>,
+    /// Probability that a sample has clutter, 0-1 [default: 0.8]
+    #[arg(long, value_name = "P")]
+    distractor_prob: Option<f64>,
 }
 
 impl OcclusionArgs {
@@ -40,9 +47,16 @@ impl OcclusionArgs {
         if let Some(v) = self.cluster_prob {
             cfg.cluster_prob = v;
         }
+        if let Some(v) = self.max_distractors {
+            cfg.max_distractors = v;
+        }
+        if let Some(v) = self.distractor_prob {
+            cfg.distractor_prob = v;
+        }
         cfg.validate().map_err(|e| {
             CliError::input(format!(
-                "--max-occlusion / --max-occluders / --occluder-prob / --cluster-prob: {e}"
+                "--max-occlusion / --max-occluders / --occluder-prob / --cluster-prob / \
+                 --max-distractors / --distractor-prob: {e}"
             ))
         })?;
         Ok(cfg)
@@ -60,6 +74,8 @@ mod tests {
             max_occluders: Some(3),
             occluder_prob: None,
             cluster_prob: Some(cluster_prob),
+            max_distractors: Some(12),
+            distractor_prob: None,
         }
     }
 
@@ -71,9 +87,21 @@ mod tests {
             (0.85, 3, 0.5)
         );
         assert_eq!(cfg.occluder_prob, SceneConfig::lmo().occluder_prob);
+        assert_eq!(
+            (cfg.max_distractors, cfg.distractor_prob),
+            (12, SceneConfig::lmo().distractor_prob)
+        );
         let e = args(0.99, 0.5).apply(SceneConfig::lmo()).unwrap_err();
         assert!(e.to_string().contains("largest occlusion 0.99"), "{e}");
         let e = args(0.5, f64::NAN).apply(SceneConfig::lmo()).unwrap_err();
         assert!(e.to_string().contains("cluster probability"), "{e}");
+        let mut crowded = args(0.5, 0.5);
+        crowded.max_distractors = Some(33);
+        let e = crowded.apply(SceneConfig::lmo()).unwrap_err();
+        assert!(e.to_string().contains("33 distractors per sample"), "{e}");
+        crowded.max_distractors = None;
+        crowded.distractor_prob = Some(-0.1);
+        let e = crowded.apply(SceneConfig::lmo()).unwrap_err();
+        assert!(e.to_string().contains("distractor probability"), "{e}");
     }
 }

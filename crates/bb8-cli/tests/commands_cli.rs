@@ -155,6 +155,10 @@ fn synth_and_train_reject_bad_input_without_leaving_files() {
             "cluster probability 1.5",
         ),
         (
+            ["--out", w, "--max-distractors", "40"],
+            "40 distractors per sample: at most 32",
+        ),
+        (
             ["--out", w, "--light-specular", "0,9"],
             "specular light range 0,9",
         ),

@@ -408,8 +408,8 @@ pub fn train_all(
 }
 
 /// The light ranges of a generator's samples, as the provenance records
-/// them (the highlight ranges only when there are highlights, so sets
-/// without them read as before).
+/// them (the highlight ranges only when there are highlights and the object
+/// tint only when there is one, so sets without them read as before).
 fn light_json(cfg: &LightConfig) -> serde_json::Value {
     let mut light = json!({
         "ambient": cfg.ambient,
@@ -420,17 +420,30 @@ fn light_json(cfg: &LightConfig) -> serde_json::Value {
         light["specular"] = json!(cfg.specular);
         light["shininess"] = json!(cfg.shininess);
     }
+    if cfg.object_tint > 0.0 {
+        light["object_tint"] = json!(cfg.object_tint);
+    }
     light
 }
 
-/// The occlusion settings of a generator's samples, as the provenance records them.
+/// The occlusion settings of a generator's samples, as the provenance records
+/// them (the clutter settings only when they are not the default, so sets
+/// with the default clutter read as before).
 fn occlusion_json(cfg: &SceneConfig) -> serde_json::Value {
-    json!({
+    let mut occlusion = json!({
         "max_occlusion": cfg.max_occlusion,
         "max_occluders": cfg.max_occluders,
         "occluder_prob": cfg.occluder_prob,
         "cluster_prob": cfg.cluster_prob,
-    })
+    });
+    let default = SceneConfig::lmo();
+    if (cfg.max_distractors, cfg.distractor_prob)
+        != (default.max_distractors, default.distractor_prob)
+    {
+        occlusion["max_distractors"] = json!(cfg.max_distractors);
+        occlusion["distractor_prob"] = json!(cfg.distractor_prob);
+    }
+    occlusion
 }
 
 fn hash(s: &str) -> u64 {
@@ -506,5 +519,21 @@ mod tests {
         assert_eq!(rec["shininess"], json!(shiny.shininess));
         // So a run with highlights gets another checkpoint identity.
         assert_ne!(rec, light_json(&plain));
+        assert!(rec.get("object_tint").is_none());
+        let mut tinted = plain;
+        tinted.object_tint = 0.2;
+        assert_eq!(light_json(&tinted)["object_tint"], json!(0.2));
+    }
+
+    #[test]
+    fn occlusion_record_names_clutter_only_when_it_is_not_the_default() {
+        let plain = SceneConfig::lmo();
+        assert!(occlusion_json(&plain).get("max_distractors").is_none());
+        let mut crowded = SceneConfig::lmo();
+        crowded.max_distractors = 16;
+        let rec = occlusion_json(&crowded);
+        assert_eq!(rec["max_distractors"], json!(16));
+        assert_eq!(rec["distractor_prob"], json!(plain.distractor_prob));
+        assert_ne!(rec, occlusion_json(&plain));
     }
 }

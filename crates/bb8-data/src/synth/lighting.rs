@@ -64,6 +64,13 @@ pub struct LightConfig {
     pub specular: (f64, f64),
     /// Blinn–Phong exponent range of the highlights (drawn log-uniformly).
     pub shininess: (f64, f64),
+    /// Largest relative change of each colour channel of a target's
+    /// surface, drawn for each object of each sample ([`Self::tint_object`]):
+    /// a camera's colour response and a scan's vertex colours never match
+    /// exactly, and a net must not tell a white object by its exact shade
+    /// of white. `0`, the default, changes nothing and draws nothing from
+    /// the random stream; at most [`MAX_OBJECT_TINT`].
+    pub object_tint: f64,
 }
 
 impl Default for LightConfig {
@@ -78,6 +85,7 @@ impl Default for LightConfig {
             max_angle_from_camera_deg: 75.0,
             specular: (0.0, 0.0),
             shininess: DEFAULT_SHININESS_RANGE,
+            object_tint: 0.0,
         }
     }
 }
@@ -88,6 +96,10 @@ pub const DEFAULT_SHININESS_RANGE: (f64, f64) = (4.0, 64.0);
 /// Largest highlight exponent [`LightConfig::validate`] accepts.
 pub const MAX_SHININESS: f64 = 1000.0;
 
+/// Largest [`LightConfig::object_tint`] [`LightConfig::validate`] accepts
+/// (a channel may then go from half to one and a half of its colour).
+pub const MAX_OBJECT_TINT: f64 = 0.5;
+
 /// Largest ambient or directional intensity [`LightConfig::validate`]
 /// accepts: 4 saturates any surface colour but the darkest.
 pub const MAX_LIGHT_INTENSITY: f64 = 4.0;
@@ -96,7 +108,7 @@ impl LightConfig {
     /// Checks the ranges: intensities (ambient, diffuse, specular) finite
     /// with `0 ≤ lo ≤ hi ≤` [`MAX_LIGHT_INTENSITY`], temperatures
     /// `0 < lo ≤ hi`, exponents `1 ≤ lo ≤ hi ≤` [`MAX_SHININESS`], the angle
-    /// in 0–90°.
+    /// in 0–90°, the object tint in 0–[`MAX_OBJECT_TINT`].
     pub fn validate(&self) -> Result<(), String> {
         // Each bounded range: its name, (low, high), and the bounds it must keep.
         for (name, (lo, hi), min, max) in [
@@ -121,7 +133,29 @@ impl LightConfig {
         if !(0.0..=90.0).contains(&a) {
             return Err(format!("light angle {a} deg: needs 0-90"));
         }
+        let t = self.object_tint;
+        if !(0.0..=MAX_OBJECT_TINT).contains(&t) {
+            return Err(format!("object tint {t}: needs 0-{MAX_OBJECT_TINT}"));
+        }
         Ok(())
+    }
+
+    /// `light` as one target object sees it: its ambient and directional
+    /// colours (which multiply the surface colour) scaled per channel by
+    /// factors drawn uniformly in `1 ± object_tint`, the same as tinting the
+    /// object's vertex colours; the highlight, the light's own colour, is
+    /// kept. With no tint, `light` itself, and nothing is drawn.
+    pub fn tint_object(&self, light: Lighting, rng: &mut Pcg32) -> Lighting {
+        if self.object_tint <= 0.0 {
+            return light;
+        }
+        let mut tinted = light;
+        for c in 0..3 {
+            let g = 1.0 + rng.uniform(-self.object_tint, self.object_tint);
+            tinted.ambient_rgb[c] *= g;
+            tinted.diffuse_rgb[c] *= g;
+        }
+        tinted
     }
 
     /// Whether these ranges draw highlights.
@@ -209,6 +243,14 @@ mod tests {
                 shininess: (8.0, f64::INFINITY),
                 ..LightConfig::default()
             },
+            LightConfig {
+                object_tint: MAX_OBJECT_TINT + 0.1,
+                ..LightConfig::default()
+            },
+            LightConfig {
+                object_tint: f64::NAN,
+                ..LightConfig::default()
+            },
         ];
         for cfg in bad {
             assert!(cfg.validate().is_err(), "{cfg:?}");
@@ -253,5 +295,36 @@ mod tests {
             r0.next_f64();
             r0.next_f64();
         }
+    }
+
+    #[test]
+    fn object_tints_scale_the_surface_colour_only_when_asked_for() {
+        let plain = LightConfig::default();
+        let tinted = LightConfig {
+            object_tint: 0.2,
+            ..plain
+        };
+        assert!(tinted.validate().is_ok());
+        let mut rng = Pcg32::new(9, 2);
+        let light = plain.sample(&mut rng).with_specular([0.3; 3], 16.0);
+        let mut before = rng.clone();
+        assert_eq!(plain.tint_object(light, &mut rng), light);
+        // Nothing drawn without a tint.
+        assert_eq!(rng.next_f64(), before.next_f64());
+        let mut spread = [0.0f64; 2];
+        for _ in 0..500 {
+            let t = tinted.tint_object(light, &mut rng);
+            for c in 0..3 {
+                let g = t.ambient_rgb[c] / light.ambient_rgb[c];
+                assert!((0.8..=1.2).contains(&g), "{g}");
+                assert!((t.diffuse_rgb[c] / light.diffuse_rgb[c] - g).abs() < 1e-12);
+                spread = [spread[0].min(g - 1.0), spread[1].max(g - 1.0)];
+            }
+            assert_eq!(
+                (t.specular_rgb, t.dir_cam),
+                (light.specular_rgb, light.dir_cam)
+            );
+        }
+        assert!(spread[0] < -0.15 && spread[1] > 0.15, "{spread:?}");
     }
 }

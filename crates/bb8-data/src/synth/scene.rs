@@ -40,6 +40,11 @@ const OCCLUDER_TRIES: usize = 4;
 pub const MAX_OCCLUSION: f64 = 0.95;
 /// Largest [`SceneConfig::max_occluders`].
 pub const MAX_OCCLUDERS: usize = 8;
+
+/// Largest [`SceneConfig::max_distractors`] that [`SceneConfig::validate`]
+/// accepts (a cluttered LM-O frame shows about 15–20 objects besides the
+/// targets).
+pub const MAX_DISTRACTORS: usize = 32;
 /// Half the side of the square, as a fraction of the frame's width and height,
 /// in which a clustered frame's object centres are drawn ([`SceneConfig::cluster_prob`]).
 pub const CLUSTER_HALF_SPREAD: f64 = 0.15;
@@ -154,8 +159,10 @@ pub struct SceneConfig {
     /// Largest hidden fraction of a window's object (paper §4.4: up to about 60 %;
     /// at most [`MAX_OCCLUSION`]). Frames' occluders are not held to it.
     pub max_occlusion: f64,
-    /// Largest number of unlabelled distractors per sample (see
-    /// [`SceneGenerator::with_distractors`]).
+    /// Largest number of unlabelled distractors per sample, anywhere in a
+    /// frame and behind the object in a window (see
+    /// [`SceneGenerator::with_distractors`]; at most [`MAX_DISTRACTORS`]); a
+    /// sample with distractors has 1 to this many, uniformly.
     pub max_distractors: usize,
     /// Probability that a sample has distractors at all.
     pub distractor_prob: f64,
@@ -197,7 +204,8 @@ impl SceneConfig {
 
     /// Checks the occlusion settings: `occluder_prob`, `distractor_prob` and
     /// `cluster_prob` are probabilities, `max_occlusion` is in
-    /// 0–[`MAX_OCCLUSION`], at most [`MAX_OCCLUDERS`] occluders.
+    /// 0–[`MAX_OCCLUSION`], at most [`MAX_OCCLUDERS`] occluders and
+    /// [`MAX_DISTRACTORS`] distractors.
     ///
     /// Errors: a message naming the field that is out of range.
     pub fn validate(&self) -> Result<(), String> {
@@ -216,11 +224,13 @@ impl SceneConfig {
                 self.max_occlusion
             ));
         }
-        if self.max_occluders > MAX_OCCLUDERS {
-            return Err(format!(
-                "{} occluders per sample: at most {MAX_OCCLUDERS}",
-                self.max_occluders
-            ));
+        for (what, n, max) in [
+            ("occluders", self.max_occluders, MAX_OCCLUDERS),
+            ("distractors", self.max_distractors, MAX_DISTRACTORS),
+        ] {
+            if n > max {
+                return Err(format!("{n} {what} per sample: at most {max}"));
+            }
         }
         Ok(())
     }
@@ -534,7 +544,7 @@ impl SceneGenerator {
             let pose = self.sampler.pose_at(&mut rng, &uv, &self.cfg.k);
             reg.mask.fill(0);
             let cfg = RenderConfig::default()
-                .lighting(light)
+                .lighting(self.cfg.light.tint_object(light, &mut rng))
                 .object_id((n + 1) as u16);
             let mesh = obj.mesh_ref()?;
             let mut t = RenderTarget::new(w, h)
@@ -718,7 +728,9 @@ impl SceneGenerator {
         // painted only under the window's footprint, once that is known.
         let bg = self.backgrounds.draw(rng, n, n);
         let light = self.cfg.light.sample(rng);
-        let cfg = RenderConfig::default().lighting(light).object_id(1);
+        let cfg = RenderConfig::default()
+            .lighting(self.cfg.light.tint_object(light, rng))
+            .object_id(1);
         {
             let mesh = obj.mesh_ref()?;
             let mut t = RenderTarget::new(n, n)
@@ -1425,6 +1437,23 @@ mod tests {
                 .unwrap_err()
                 .contains("largest occlusion")
         );
+    }
+
+    #[test]
+    fn clutter_settings_are_checked() {
+        let mut crowded = SceneConfig::lmo();
+        crowded.max_distractors = MAX_DISTRACTORS + 1;
+        assert_eq!(
+            crowded.validate().unwrap_err(),
+            "33 distractors per sample: at most 32"
+        );
+        crowded.max_distractors = MAX_DISTRACTORS;
+        assert!(crowded.validate().is_ok());
+        crowded.distractor_prob = 1.5;
+        assert!(crowded
+            .validate()
+            .unwrap_err()
+            .contains("distractor probability 1.5"));
     }
 
     fn cluttered(max_distractors: usize) -> SceneGenerator {
