@@ -57,8 +57,8 @@ impl LightArgs {
 }
 
 /// Parses `LOW,HIGH` (two numbers; the range itself is checked by
-/// [`LightConfig::validate`]).
-fn parse_range(text: &str) -> Result<(f64, f64), String> {
+/// [`LightConfig::validate`] or by the config that takes it).
+pub(crate) fn parse_range(text: &str) -> Result<(f64, f64), String> {
     let parts: Vec<&str> = text.split(',').map(str::trim).collect();
     let [lo, hi] = parts.as_slice() else {
         return Err(format!("`{text}`: expected two numbers LOW,HIGH"));

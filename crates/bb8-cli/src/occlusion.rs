@@ -1,12 +1,13 @@
-//! The occlusion options that `bb8 train` and `bb8 synth` share.
+//! The occlusion, clutter and shadow options that `bb8 train` and `bb8 synth` share.
 
 use bb8_data::synth::SceneConfig;
 use clap::Args;
 
 use crate::error::CliError;
+use crate::light::parse_range;
 
-/// How much of the objects other things hide in synthetic samples (see
-/// `bb8_data::synth::SceneConfig`).
+/// How much of the objects other things hide in synthetic samples, and the
+/// shadows they cast (see `bb8_data::synth::SceneConfig`).
 #[derive(Debug, Args)]
 pub struct OcclusionArgs {
     /// Largest fraction of a pose-net window's object that occluders may hide, 0-0.95
@@ -30,6 +31,14 @@ pub struct OcclusionArgs {
     /// Probability that a sample has clutter, 0-1 [default: 0.8]
     #[arg(long, value_name = "P")]
     distractor_prob: Option<f64>,
+    /// Probability that a sample's objects cast soft shadows on the background photo
+    /// (one light direction per sample), 0-1 [default: 0]
+    #[arg(long, value_name = "P")]
+    shadow_prob: Option<f64>,
+    /// Range of a shadow's darkening at its middle (the photo times 1 - opacity), within
+    /// 0-0.9 [default: 0.3,0.7]
+    #[arg(long, value_name = "LOW,HIGH", value_parser = parse_range)]
+    shadow_opacity: Option<(f64, f64)>,
 }
 
 impl OcclusionArgs {
@@ -53,6 +62,15 @@ impl OcclusionArgs {
         if let Some(v) = self.distractor_prob {
             cfg.distractor_prob = v;
         }
+        if let Some(v) = self.shadow_prob {
+            cfg.shadow.prob = v;
+        }
+        if let Some(v) = self.shadow_opacity {
+            cfg.shadow.opacity = v;
+        }
+        cfg.shadow
+            .validate()
+            .map_err(|e| CliError::input(format!("--shadow-prob / --shadow-opacity: {e}")))?;
         cfg.validate().map_err(|e| {
             CliError::input(format!(
                 "--max-occlusion / --max-occluders / --occluder-prob / --cluster-prob / \
@@ -76,6 +94,8 @@ mod tests {
             cluster_prob: Some(cluster_prob),
             max_distractors: Some(12),
             distractor_prob: None,
+            shadow_prob: None,
+            shadow_opacity: None,
         }
     }
 
@@ -103,5 +123,25 @@ mod tests {
         crowded.distractor_prob = Some(-0.1);
         let e = crowded.apply(SceneConfig::lmo()).unwrap_err();
         assert!(e.to_string().contains("distractor probability"), "{e}");
+    }
+
+    #[test]
+    fn shadow_options_set_the_config_and_bad_ones_say_which() {
+        let mut a = args(0.5, 0.0);
+        assert!(!a.apply(SceneConfig::lmo()).unwrap().shadow.enabled());
+        a.shadow_prob = Some(0.4);
+        a.shadow_opacity = Some((0.2, 0.6));
+        let cfg = a.apply(SceneConfig::lmo()).unwrap();
+        assert_eq!((cfg.shadow.prob, cfg.shadow.opacity), (0.4, (0.2, 0.6)));
+        a.shadow_opacity = Some((0.2, 0.95));
+        let e = a.apply(SceneConfig::lmo()).unwrap_err().to_string();
+        assert!(
+            e.starts_with("--shadow-prob / --shadow-opacity: shadow opacity"),
+            "{e}"
+        );
+        a.shadow_opacity = None;
+        a.shadow_prob = Some(2.0);
+        let e = a.apply(SceneConfig::lmo()).unwrap_err().to_string();
+        assert!(e.contains("shadow probability 2 is not in 0-1"), "{e}");
     }
 }

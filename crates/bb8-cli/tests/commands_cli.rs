@@ -159,6 +159,14 @@ fn synth_and_train_reject_bad_input_without_leaving_files() {
             "40 distractors per sample: at most 32",
         ),
         (
+            ["--out", w, "--shadow-opacity", "0.5,0.95"],
+            "shadow opacity 0.5,0.95",
+        ),
+        (
+            ["--out", w, "--shadow-prob", "2"],
+            "shadow probability 2 is not in 0-1",
+        ),
+        (
             ["--out", w, "--light-specular", "0,9"],
             "specular light range 0,9",
         ),

@@ -14,7 +14,9 @@ use bb8_candle::weights::{
 use bb8_candle::RefineKind;
 use bb8_core::mirror::MirrorPlane;
 use bb8_core::Symmetry;
-use bb8_data::synth::{object_name, LightConfig, Perturbation, SceneConfig, SceneGenerator};
+use bb8_data::synth::{
+    object_name, LightConfig, Perturbation, SceneConfig, SceneGenerator, ShadowConfig,
+};
 use candle_core::{Device, Module, Result, Tensor};
 use candle_nn::VarMap;
 use serde_json::json;
@@ -226,6 +228,11 @@ pub fn train_all(
             light_json(&gen.config().light),
             light_json(&default.light),
         ),
+        (
+            "shadow",
+            shadow_json(&gen.config().shadow),
+            shadow_json(&default.shadow),
+        ),
     ]
     .into_iter()
     .filter(|(_, record, default)| record != default)
@@ -389,6 +396,9 @@ pub fn train_all(
         "final_loss": reports.iter().map(|(k, r)| (k.clone(), json!(r.final_loss))).collect::<serde_json::Map<_, _>>(),
         "validation": {"synthetic_mean_corner_error_below_5px_gt_centre": val_proj5.iter().map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>()},
     });
+    if gen.config().shadow.enabled() {
+        meta.provenance["shadow"] = shadow_json(&gen.config().shadow);
+    }
     if let Some(earlier) = start.provenance() {
         meta.provenance["warm_start_provenance"] = earlier.clone();
     }
@@ -444,6 +454,17 @@ fn occlusion_json(cfg: &SceneConfig) -> serde_json::Value {
         occlusion["distractor_prob"] = json!(cfg.distractor_prob);
     }
     occlusion
+}
+
+/// The shadow settings of a generator's samples, as the provenance records
+/// them; `null` when shadows are off, whatever their opacity range, since
+/// such samples have none (the provenance then leaves the record out).
+fn shadow_json(cfg: &ShadowConfig) -> serde_json::Value {
+    if cfg.enabled() {
+        json!({"prob": cfg.prob, "opacity": cfg.opacity})
+    } else {
+        serde_json::Value::Null
+    }
 }
 
 fn hash(s: &str) -> u64 {
@@ -535,5 +556,19 @@ mod tests {
         assert_eq!(rec["max_distractors"], json!(16));
         assert_eq!(rec["distractor_prob"], json!(plain.distractor_prob));
         assert_ne!(rec, occlusion_json(&plain));
+    }
+
+    #[test]
+    fn shadow_record_is_null_unless_shadows_are_on() {
+        let mut cfg = ShadowConfig::default();
+        assert_eq!(shadow_json(&cfg), serde_json::Value::Null);
+        // An opacity range without shadows changes no sample, so no identity.
+        cfg.opacity = (0.1, 0.2);
+        assert_eq!(shadow_json(&cfg), serde_json::Value::Null);
+        cfg.prob = 0.5;
+        assert_eq!(
+            shadow_json(&cfg),
+            json!({"prob": 0.5, "opacity": [0.1, 0.2]})
+        );
     }
 }

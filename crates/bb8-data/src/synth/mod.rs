@@ -11,6 +11,7 @@ pub mod recolor;
 pub mod rng;
 pub mod sampler;
 pub mod scene;
+pub mod shadow;
 pub mod window;
 
 pub use augment::{augment, AugmentConfig};
@@ -27,4 +28,5 @@ pub use scene::{
     FrameSample, Occluder, Perturbation, RefinerSample, SceneConfig, SceneGenerator, SynthObject,
     WindowSample,
 };
+pub use shadow::{ShadowConfig, MAX_SHADOW_OPACITY};
 pub use window::WindowRule;

@@ -28,6 +28,7 @@ use super::lighting::LightConfig;
 use super::recolor::{recolour_into, RecolorConfig, TargetPalette};
 use super::rng::Pcg32;
 use super::sampler::{place_at, PoseSampler, PoseSamplerConfig};
+use super::shadow::{next_label, Canvas, ShadowConfig, Silhouette};
 use super::window::WindowRule;
 use crate::mesh::Mesh;
 
@@ -173,6 +174,9 @@ pub struct SceneConfig {
     /// frame's size around one common point, so they overlap and hide each other
     /// (0, the default, places each one anywhere in the frame).
     pub cluster_prob: f64,
+    /// Soft shadows of the objects on the photo (off by default; see
+    /// [`super::shadow`]).
+    pub shadow: ShadowConfig,
 }
 
 impl SceneConfig {
@@ -199,13 +203,15 @@ impl SceneConfig {
             distractor_prob: 0.8,
             recolor: RecolorConfig::default(),
             cluster_prob: 0.0,
+            shadow: ShadowConfig::default(),
         }
     }
 
     /// Checks the occlusion settings: `occluder_prob`, `distractor_prob` and
     /// `cluster_prob` are probabilities, `max_occlusion` is in
     /// 0–[`MAX_OCCLUSION`], at most [`MAX_OCCLUDERS`] occluders and
-    /// [`MAX_DISTRACTORS`] distractors.
+    /// [`MAX_DISTRACTORS`] distractors; and the shadow settings
+    /// ([`ShadowConfig::validate`]).
     ///
     /// Errors: a message naming the field that is out of range.
     pub fn validate(&self) -> Result<(), String> {
@@ -232,7 +238,7 @@ impl SceneConfig {
                 return Err(format!("{n} {what} per sample: at most {max}"));
             }
         }
-        Ok(())
+        self.shadow.validate()
     }
 
     /// Sets the window rule.
@@ -566,6 +572,23 @@ impl SceneGenerator {
                 visib_fract: 0.0,
             });
         }
+        // With shadows on, `reg.mask` becomes a label image: each thing drawn
+        // (targets, occluders, clutter) has its own value, for its shadow.
+        let shadows = self.cfg.shadow.enabled();
+        let mut label = 0u8;
+        if shadows {
+            reg.mask.fill(0);
+            for all in &all_masks {
+                let Some(l) = next_label(&mut label) else {
+                    break;
+                };
+                for (m, &a) in reg.mask.iter_mut().zip(all) {
+                    if a > 0 {
+                        *m = l;
+                    }
+                }
+            }
+        }
         if !self.occluders.is_empty() && rng.chance(self.cfg.occluder_prob) && !instances.is_empty()
         {
             let n_occ = 1 + rng.below(self.cfg.max_occluders.max(1));
@@ -574,13 +597,17 @@ impl SceneGenerator {
                 let obj = &self.objects[target.object_index];
                 let occ = &self.occluders[rng.below(self.occluders.len())];
                 let pose = self.occluder_pose(&mut rng, &target.pose, obj.diameter_mm, occ);
-                let cfg = RenderConfig::default().lighting(light).object_id(NO_ID);
+                let mut cfg = RenderConfig::default().lighting(light).object_id(NO_ID);
                 let mesh = mesh_ref(&occ.mesh)?;
                 let mut t = RenderTarget::new(w, h)
                     .with_depth(&mut reg.depth)
                     .with_rgb(&mut reg.rgb)
                     .with_ids(&mut reg.ids)
                     .with_vertex_scratch(verts_for(&mut reg.verts, &mesh));
+                if let Some(l) = shadows.then(|| next_label(&mut label)).flatten() {
+                    cfg = cfg.mask_value(l);
+                    t = t.with_mask(&mut reg.mask);
+                }
                 // An occluder crossing the near plane is simply clipped.
                 render(&mesh, &pose, &reg.k, &mut t, &cfg)?;
             }
@@ -592,7 +619,23 @@ impl SceneGenerator {
             v_max: h as f64,
         };
         let clutter = self.draw_distractors(&mut rng, &frame_box, None);
-        self.render_distractors(&clutter, &mut reg, light, None)?;
+        let labels = shadows.then_some(&mut label);
+        self.render_distractors(&clutter, &mut reg, light, None, labels)?;
+        if let Some(shadow) = self.cfg.shadow.draw(&mut rng) {
+            let canvas = Canvas { x0: 0, y0: 0, w, h };
+            let mut scratch = Vec::new();
+            for l in 1..=label {
+                let sil = Silhouette {
+                    labels: &reg.mask,
+                    label: l,
+                    w,
+                    h,
+                };
+                let depth = &reg.depth;
+                let photo = |x: usize, y: usize| depth[y * w + x] == 0.0;
+                shadow.cast(sil, canvas, &mut reg.rgb, photo, &mut scratch);
+            }
+        }
         for (n, inst) in instances.iter_mut().enumerate() {
             let id = (n + 1) as u16;
             let all = &all_masks[n];
@@ -731,6 +774,10 @@ impl SceneGenerator {
         let cfg = RenderConfig::default()
             .lighting(self.cfg.light.tint_object(light, rng))
             .object_id(1);
+        // With shadows on, `reg.mask` is a label image as in a frame: the
+        // object is label 1, then each occluder and distractor its own.
+        let shadows = self.cfg.shadow.enabled();
+        let mut label = 0u8;
         {
             let mesh = obj.mesh_ref()?;
             let mut t = RenderTarget::new(n, n)
@@ -738,6 +785,10 @@ impl SceneGenerator {
                 .with_rgb(&mut reg.rgb)
                 .with_ids(&mut reg.ids)
                 .with_vertex_scratch(verts_for(&mut reg.verts, &mesh));
+            if shadows {
+                label = 1;
+                t = t.with_mask(&mut reg.mask);
+            }
             render(&mesh, &pose, &reg.k, &mut t, &cfg)?;
         }
         // The object is the first thing drawn, so every pixel it covers has
@@ -767,7 +818,13 @@ impl SceneGenerator {
                 let mesh = mesh_ref(&occ.mesh)?;
                 for _ in 0..OCCLUDER_TRIES {
                     let occ_pose = self.occluder_pose(rng, &pose, obj.diameter_mm, occ);
-                    let oc = RenderConfig::default().lighting(light).object_id(NO_ID);
+                    let mut oc = RenderConfig::default().lighting(light).object_id(NO_ID);
+                    // The label this try would take (kept only if it stays).
+                    let mut try_label = label;
+                    let l = shadows.then(|| next_label(&mut try_label)).flatten();
+                    if let Some(l) = l {
+                        oc = oc.mask_value(l);
+                    }
                     // A try writes only inside the box of its projection:
                     // that part is kept, to be put back if the try hides
                     // too much (the scissor makes sure nothing else moves).
@@ -779,10 +836,14 @@ impl SceneGenerator {
                         .with_ids(&mut reg.ids)
                         .with_vertex_scratch(verts_for(&mut reg.verts, &mesh))
                         .with_scissor(rect.x0, rect.y0, rect.w, rect.h);
+                    if l.is_some() {
+                        t = t.with_mask(&mut reg.mask);
+                    }
                     render(&mesh, &occ_pose, &reg.k, &mut t, &oc)?;
                     let now = visible - kept.object_px + count_id(&reg.ids, n, &rect, 1);
                     if now as f64 >= (1.0 - self.cfg.max_occlusion) * px_all as f64 {
                         visible = now;
+                        label = try_label;
                         break;
                     }
                     kept.restore(&mut reg);
@@ -829,11 +890,32 @@ impl SceneGenerator {
         // Camera noise on the region pixels the window reads (as a real camera
         // would add it), then the run-time resampler into the window.
         let crop = footprint(&origin, s as f64 / scale, n);
-        self.render_distractors(&clutter, &mut reg, light, Some(&crop))?;
+        let labels = shadows.then_some(&mut label);
+        self.render_distractors(&clutter, &mut reg, light, Some(&crop), labels)?;
         let mut crop_rgb = copy_rect(&crop, &reg.rgb, n, 3);
         // The background only where the window reads it and nothing was drawn.
         self.paint_background(bg.as_ref(), &crop, &reg.depth, n, &mut crop_rgb);
         let mut scratch = Vec::new();
+        if let Some(shadow) = self.cfg.shadow.draw(rng) {
+            let canvas = Canvas {
+                x0: crop.x0,
+                y0: crop.y0,
+                w: crop.w,
+                h: crop.h,
+            };
+            let mut blur = Vec::new();
+            for l in 1..=label {
+                let sil = Silhouette {
+                    labels: &reg.mask,
+                    label: l,
+                    w: n,
+                    h: n,
+                };
+                let depth = &reg.depth;
+                let photo = |x: usize, y: usize| depth[y * n + x] == 0.0;
+                shadow.cast(sil, canvas, &mut crop_rgb, photo, &mut blur);
+            }
+        }
         augment(
             &mut crop_rgb,
             crop.w,
@@ -954,16 +1036,20 @@ impl SceneGenerator {
     }
 
     /// Renders the distractors of [`draw_distractors`](Self::draw_distractors)
-    /// into `reg` (no ids), only inside `scissor` when one is given.
+    /// into `reg` (no ids), only inside `scissor` when one is given; with
+    /// `labels` (the last label taken), each one also gets the next label in
+    /// `reg.mask`, for its shadow.
     fn render_distractors(
         &self,
         clutter: &[Clutter],
         reg: &mut Region,
         light: Lighting,
         scissor: Option<&PixelRect>,
+        mut labels: Option<&mut u8>,
     ) -> Result<(), GeomError> {
-        let cfg = RenderConfig::default().lighting(light).object_id(NO_ID);
         for c in clutter {
+            let mut cfg = RenderConfig::default().lighting(light).object_id(NO_ID);
+            let label = labels.as_deref_mut().and_then(next_label);
             let d = self.distractors.get(c.index).ok_or(GeomError::OutOfRange)?;
             let mut mesh = mesh_ref(&d.mesh)?;
             if let Some(tone) = c.tone {
@@ -978,6 +1064,10 @@ impl SceneGenerator {
                 .with_vertex_scratch(verts_for(&mut reg.verts, &mesh));
             if let Some(r) = scissor {
                 t = t.with_scissor(r.x0, r.y0, r.w, r.h);
+            }
+            if let Some(l) = label {
+                cfg = cfg.mask_value(l);
+                t = t.with_mask(&mut reg.mask);
             }
             render(&mesh, &c.pose, &reg.k, &mut t, &cfg)?;
         }
@@ -1069,6 +1159,8 @@ struct RectCopy {
     depth: Vec<f32>,
     rgb: Vec<u8>,
     ids: Vec<u16>,
+    /// The shadow labels (see [`SceneGenerator::window`]).
+    mask: Vec<u8>,
     object_px: usize,
 }
 
@@ -1080,6 +1172,7 @@ impl RectCopy {
             depth: copy_rect(rect, &reg.depth, n, 1),
             rgb: copy_rect(rect, &reg.rgb, n, 3),
             ids: copy_rect(rect, &reg.ids, n, 1),
+            mask: copy_rect(rect, &reg.mask, n, 1),
             object_px: count_id(&reg.ids, n, rect, 1),
         }
     }
@@ -1089,6 +1182,7 @@ impl RectCopy {
         paste_rect(r, &self.depth, &mut reg.depth, n, 1);
         paste_rect(r, &self.rgb, &mut reg.rgb, n, 3);
         paste_rect(r, &self.ids, &mut reg.ids, n, 1);
+        paste_rect(r, &self.mask, &mut reg.mask, n, 1);
     }
 }
 
@@ -1437,6 +1531,66 @@ mod tests {
                 .unwrap_err()
                 .contains("largest occlusion")
         );
+    }
+
+    #[test]
+    fn shadows_darken_only_the_photo_and_change_nothing_else() {
+        let with = |prob: f64| {
+            let mut cfg = SceneConfig::lmo().augment(AugmentConfig::none());
+            cfg.shadow = ShadowConfig {
+                prob,
+                opacity: (0.5, 0.5),
+            };
+            cfg.occluder_prob = 1.0;
+            let objects = vec![cube(Symmetry::None), cube(Symmetry::None)];
+            let occluders = super::super::primitives::primitive_distractors(3, 2).unwrap();
+            SceneGenerator::new(objects, occluders, BackgroundBank::default(), cfg)
+                .unwrap()
+                .with_distractors(super::super::primitives::primitive_distractors(6, 1).unwrap())
+        };
+        let (plain, shaded) = (with(0.0), with(1.0));
+        let (mut darker_frames, mut darker_windows) = (0, 0);
+        for i in 0..6 {
+            let (a, b) = (
+                plain.frame(3, i, &[0, 1]).unwrap(),
+                shaded.frame(3, i, &[0, 1]).unwrap(),
+            );
+            assert_eq!(a.visible, b.visible, "frame {i}: the same scene");
+            for (n, (pa, pb)) in a.rgb.chunks(3).zip(b.rgb.chunks(3)).enumerate() {
+                if a.visible[n] != 0 {
+                    assert_eq!(pa, pb, "frame {i}: an object's pixel changed");
+                }
+                assert!(
+                    pa.iter().zip(pb).all(|(x, y)| y <= x),
+                    "frame {i}: brighter"
+                );
+            }
+            darker_frames += usize::from(a.rgb != b.rgb);
+            let (wa, wb) = (
+                plain.window(3, i, 0).unwrap(),
+                shaded.window(3, i, 0).unwrap(),
+            );
+            assert_eq!(wa.corners_win, wb.corners_win);
+            assert!(
+                wa.rgb.iter().zip(&wb.rgb).all(|(x, y)| y <= x),
+                "window {i}"
+            );
+            darker_windows += usize::from(wa.rgb != wb.rgb);
+        }
+        assert!(
+            darker_frames >= 5 && darker_windows >= 5,
+            "{darker_frames} {darker_windows}"
+        );
+        let mut bad = SceneConfig::lmo();
+        bad.shadow.opacity = (0.2, 1.0);
+        assert!(SceneGenerator::new(
+            vec![cube(Symmetry::None)],
+            vec![],
+            BackgroundBank::default(),
+            bad
+        )
+        .unwrap_err()
+        .contains("shadow opacity"));
     }
 
     #[test]
