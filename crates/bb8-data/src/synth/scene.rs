@@ -28,7 +28,7 @@ use super::lighting::LightConfig;
 use super::recolor::{recolour_into, RecolorConfig, TargetPalette};
 use super::rng::Pcg32;
 use super::sampler::{place_at, PoseSampler, PoseSamplerConfig};
-use super::shadow::{next_label, Canvas, ShadowConfig, Silhouette};
+use super::shadow::{next_label, ShadowConfig, Silhouette};
 use super::window::WindowRule;
 use crate::mesh::Mesh;
 
@@ -622,7 +622,7 @@ impl SceneGenerator {
         let labels = shadows.then_some(&mut label);
         self.render_distractors(&clutter, &mut reg, light, None, labels)?;
         if let Some(shadow) = self.cfg.shadow.draw(&mut rng) {
-            let canvas = Canvas { x0: 0, y0: 0, w, h };
+            let canvas = PixelRect { x0: 0, y0: 0, w, h };
             let mut scratch = Vec::new();
             for l in 1..=label {
                 let sil = Silhouette {
@@ -897,12 +897,6 @@ impl SceneGenerator {
         self.paint_background(bg.as_ref(), &crop, &reg.depth, n, &mut crop_rgb);
         let mut scratch = Vec::new();
         if let Some(shadow) = self.cfg.shadow.draw(rng) {
-            let canvas = Canvas {
-                x0: crop.x0,
-                y0: crop.y0,
-                w: crop.w,
-                h: crop.h,
-            };
             let mut blur = Vec::new();
             for l in 1..=label {
                 let sil = Silhouette {
@@ -913,7 +907,7 @@ impl SceneGenerator {
                 };
                 let depth = &reg.depth;
                 let photo = |x: usize, y: usize| depth[y * n + x] == 0.0;
-                shadow.cast(sil, canvas, &mut crop_rgb, photo, &mut blur);
+                shadow.cast(sil, crop, &mut crop_rgb, photo, &mut blur);
             }
         }
         augment(

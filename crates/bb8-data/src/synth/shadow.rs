@@ -9,6 +9,7 @@
 //! opacity. Not in the paper (§3.5 pastes silhouettes on photos); 0, the
 //! default, draws nothing, so samples are as they were.
 
+use super::background::PixelRect;
 use super::rng::Pcg32;
 
 /// Largest [`ShadowConfig::opacity`]: a shadow keeps at least 10 % of the
@@ -125,29 +126,15 @@ pub fn next_label(last: &mut u8) -> Option<u8> {
     Some(next)
 }
 
-/// The part of the silhouette's image that an RGB buffer holds: its first
-/// column and row and its size, in silhouette pixels.
-#[derive(Clone, Copy, Debug)]
-pub struct Canvas {
-    /// First column \[px\].
-    pub x0: usize,
-    /// First row \[px\].
-    pub y0: usize,
-    /// Width \[px\].
-    pub w: usize,
-    /// Height \[px\].
-    pub h: usize,
-}
-
 impl ShadowLight {
-    /// Darkens `rgb` (the `canvas` part of the silhouette's image, 3 bytes per
-    /// pixel) under the shadow of `sil`, only at the pixels `photo(x, y)`
+    /// Darkens `rgb` (the `canvas` part of the silhouette's image, its first
+    /// column and row and its size in silhouette pixels; 3 bytes per pixel) under the shadow of `sil`, only at the pixels `photo(x, y)`
     /// says are the photo (coordinates in the silhouette's image). `scratch`
     /// is reused between calls. An empty silhouette casts nothing.
     pub fn cast(
         &self,
         sil: Silhouette<'_>,
-        canvas: Canvas,
+        canvas: PixelRect,
         rgb: &mut [u8],
         photo: impl Fn(usize, usize) -> bool,
         scratch: &mut Vec<f32>,
@@ -272,6 +259,30 @@ mod tests {
             .collect()
     }
 
+    /// The silhouette of label 1 in `labels`.
+    fn first(labels: &[u8], w: usize, h: usize) -> Silhouette<'_> {
+        Silhouette {
+            labels,
+            label: 1,
+            w,
+            h,
+        }
+    }
+
+    /// A light from `[side, down, blur, opacity]`.
+    fn shadow_light([side, down, blur, opacity]: [f64; 4]) -> ShadowLight {
+        ShadowLight {
+            side,
+            down,
+            blur,
+            opacity,
+        }
+    }
+
+    fn whole(w: usize, h: usize) -> PixelRect {
+        PixelRect { x0: 0, y0: 0, w, h }
+    }
+
     #[test]
     fn labels_run_out_after_255() {
         let mut last = 0;
@@ -324,27 +335,11 @@ mod tests {
     fn a_shadow_darkens_the_photo_below_the_object_and_nothing_else() {
         let (w, h) = (64, 64);
         let inside = square(w, h, 20, 20, 16);
-        let light = ShadowLight {
-            side: 0.0,
-            down: 0.15,
-            blur: 0.1,
-            opacity: 0.5,
-        };
+        let light = shadow_light([0.0, 0.15, 0.1, 0.5]);
         let mut rgb = vec![200u8; w * h * 3];
-        let canvas = Canvas { x0: 0, y0: 0, w, h };
-        let sil = Silhouette {
-            labels: &inside,
-            label: 1,
-            w,
-            h,
-        };
-        light.cast(
-            sil,
-            canvas,
-            &mut rgb,
-            |x, y| inside[y * w + x] == 0,
-            &mut Vec::new(),
-        );
+        let photo = |x: usize, y: usize| inside[y * w + x] == 0;
+        let sil = first(&inside, w, h);
+        light.cast(sil, whole(w, h), &mut rgb, photo, &mut Vec::new());
         let at = |x: usize, y: usize| rgb[(y * w + x) * 3];
         // The object's own pixels are never touched.
         assert!(inside
@@ -364,23 +359,12 @@ mod tests {
     fn a_canvas_window_darkens_the_same_pixels_as_the_whole_image() {
         let (w, h) = (48, 40);
         let inside = square(w, h, 10, 8, 12);
-        let light = ShadowLight {
-            side: 0.2,
-            down: 0.1,
-            blur: 0.08,
-            opacity: 0.6,
-        };
+        let light = shadow_light([0.2, 0.1, 0.08, 0.6]);
         let photo = |x: usize, y: usize| inside[y * w + x] == 0;
-        let sil = Silhouette {
-            labels: &inside,
-            label: 1,
-            w,
-            h,
-        };
+        let sil = first(&inside, w, h);
         let mut full = vec![180u8; w * h * 3];
-        let whole = Canvas { x0: 0, y0: 0, w, h };
-        light.cast(sil, whole, &mut full, photo, &mut Vec::new());
-        let part = Canvas {
+        light.cast(sil, whole(w, h), &mut full, photo, &mut Vec::new());
+        let part = PixelRect {
             x0: 5,
             y0: 12,
             w: 30,
@@ -404,7 +388,7 @@ mod tests {
                 w,
                 h,
             };
-            light.cast(empty, whole, &mut rgb, photo, &mut Vec::new());
+            light.cast(empty, whole(w, h), &mut rgb, photo, &mut Vec::new());
         }
         assert!(rgb.iter().all(|&v| v == 180));
     }
