@@ -28,7 +28,7 @@ use super::lighting::LightConfig;
 use super::recolor::{recolour_into, RecolorConfig, TargetPalette};
 use super::rng::Pcg32;
 use super::sampler::{place_at, PoseSampler, PoseSamplerConfig};
-use super::shadow::{next_label, ShadowConfig, Silhouette};
+use super::shadow::{next_label, LabelImage, ShadowConfig};
 use super::window::WindowRule;
 use crate::mesh::Mesh;
 
@@ -623,18 +623,14 @@ impl SceneGenerator {
         self.render_distractors(&clutter, &mut reg, light, None, labels)?;
         if let Some(shadow) = self.cfg.shadow.draw(&mut rng) {
             let canvas = PixelRect { x0: 0, y0: 0, w, h };
-            let mut scratch = Vec::new();
-            for l in 1..=label {
-                let sil = Silhouette {
-                    labels: &reg.mask,
-                    label: l,
-                    w,
-                    h,
-                };
-                let depth = &reg.depth;
-                let photo = |x: usize, y: usize| depth[y * w + x] == 0.0;
-                shadow.cast(sil, canvas, &mut reg.rgb, photo, &mut scratch);
-            }
+            let labels = LabelImage {
+                labels: &reg.mask,
+                w,
+                h,
+            };
+            let depth = &reg.depth;
+            let photo = |x: usize, y: usize| depth[y * w + x] == 0.0;
+            shadow.cast(labels, canvas, &mut reg.rgb, photo, &mut Vec::new());
         }
         for (n, inst) in instances.iter_mut().enumerate() {
             let id = (n + 1) as u16;
@@ -897,18 +893,14 @@ impl SceneGenerator {
         self.paint_background(bg.as_ref(), &crop, &reg.depth, n, &mut crop_rgb);
         let mut scratch = Vec::new();
         if let Some(shadow) = self.cfg.shadow.draw(rng) {
-            let mut blur = Vec::new();
-            for l in 1..=label {
-                let sil = Silhouette {
-                    labels: &reg.mask,
-                    label: l,
-                    w: n,
-                    h: n,
-                };
-                let depth = &reg.depth;
-                let photo = |x: usize, y: usize| depth[y * n + x] == 0.0;
-                shadow.cast(sil, crop, &mut crop_rgb, photo, &mut blur);
-            }
+            let labels = LabelImage {
+                labels: &reg.mask,
+                w: n,
+                h: n,
+            };
+            let depth = &reg.depth;
+            let photo = |x: usize, y: usize| depth[y * n + x] == 0.0;
+            shadow.cast(labels, crop, &mut crop_rgb, photo, &mut Vec::new());
         }
         augment(
             &mut crop_rgb,

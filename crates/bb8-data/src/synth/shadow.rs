@@ -98,25 +98,20 @@ pub struct ShadowLight {
     pub opacity: f64,
 }
 
-/// One thing's silhouette in a label image, where each thing drawn has its
-/// own value (where things overlap, the last one drawn keeps the pixel).
+/// A label image: each thing drawn has its own value (where things overlap,
+/// the last one drawn keeps the pixel), 0 where nothing is.
 #[derive(Clone, Copy, Debug)]
-pub struct Silhouette<'a> {
+pub struct LabelImage<'a> {
     /// One label per pixel, row-major.
     pub labels: &'a [u8],
-    /// This thing's label (0 is nothing).
-    pub label: u8,
     /// Width \[px\].
     pub w: usize,
     /// Height \[px\].
     pub h: usize,
 }
 
-impl Silhouette<'_> {
-    fn inside(&self, i: usize) -> bool {
-        self.labels.get(i) == Some(&self.label)
-    }
-}
+/// A pixel box `(x0, y0, x1, y1)`, ends exclusive.
+type PixelBox = (usize, usize, usize, usize);
 
 /// The next label after `last`, or `None` once all 255 are taken (the
 /// things beyond cast no shadow).
@@ -127,27 +122,45 @@ pub fn next_label(last: &mut u8) -> Option<u8> {
 }
 
 impl ShadowLight {
-    /// Darkens `rgb` (the `canvas` part of the silhouette's image, its first
-    /// column and row and its size in silhouette pixels; 3 bytes per pixel) under the shadow of `sil`, only at the pixels `photo(x, y)`
-    /// says are the photo (coordinates in the silhouette's image). `scratch`
-    /// is reused between calls. An empty silhouette casts nothing.
+    /// Darkens `rgb` (the `canvas` part of the label image, its first column
+    /// and row and its size in label-image pixels; 3 bytes per pixel) under
+    /// the shadow of each labelled thing, in label order, only at the pixels
+    /// `photo(x, y)` says are the photo (coordinates in the label image).
+    /// `scratch` is reused between calls. An image with no labels casts
+    /// nothing.
     pub fn cast(
         &self,
-        sil: Silhouette<'_>,
+        img: LabelImage<'_>,
         canvas: PixelRect,
         rgb: &mut [u8],
         photo: impl Fn(usize, usize) -> bool,
         scratch: &mut Vec<f32>,
     ) {
-        let Some((bx0, by0, bx1, by1)) = bounds(sil) else {
-            return;
-        };
+        let mut line = Vec::new();
+        for (label, b) in label_bounds(img).into_iter().enumerate().skip(1) {
+            if let Some(b) = b {
+                let thing = (label as u8, b);
+                self.cast_one(img, thing, canvas, rgb, &photo, (scratch, &mut line));
+            }
+        }
+    }
+
+    /// [`cast`](Self::cast) for one thing: its label and its box.
+    fn cast_one(
+        &self,
+        img: LabelImage<'_>,
+        (label, (bx0, by0, bx1, by1)): (u8, PixelBox),
+        canvas: PixelRect,
+        rgb: &mut [u8],
+        photo: &impl Fn(usize, usize) -> bool,
+        (scratch, line): (&mut Vec<f32>, &mut Vec<f32>),
+    ) {
         let (bw, bh) = ((bx1 - bx0) as f64, (by1 - by0) as f64);
         let dx = (self.side * bw).round() as isize;
         let dy = (self.down * bh).round() as isize;
         let r = ((self.blur * bw.max(bh)).round() as usize).max(1);
         // The shadow's reach: the shifted box grown by two blurs, clipped to
-        // the silhouette's image (not to the canvas, so that a canvas gets
+        // the label image (not to the canvas, so that a canvas gets
         // the same shadow as the whole image would).
         let reach = 2 * r as isize + 1;
         let clip = |lo: isize, hi: isize, n: usize| {
@@ -155,8 +168,8 @@ impl ShadowLight {
             let hi = hi.clamp(0, n as isize) as usize;
             (lo, hi.max(lo))
         };
-        let (x0, x1) = clip(bx0 as isize + dx - reach, bx1 as isize + dx + reach, sil.w);
-        let (y0, y1) = clip(by0 as isize + dy - reach, by1 as isize + dy + reach, sil.h);
+        let (x0, x1) = clip(bx0 as isize + dx - reach, bx1 as isize + dx + reach, img.w);
+        let (y0, y1) = clip(by0 as isize + dy - reach, by1 as isize + dy + reach, img.h);
         let (w, h) = (x1 - x0, y1 - y0);
         if w == 0 || h == 0 {
             return;
@@ -169,22 +182,21 @@ impl ShadowLight {
                 let sy = (y0 + y) as isize - dy;
                 if sx >= 0
                     && sy >= 0
-                    && (sx as usize) < sil.w
-                    && (sy as usize) < sil.h
-                    && sil.inside(sy as usize * sil.w + sx as usize)
+                    && (sx as usize) < img.w
+                    && (sy as usize) < img.h
+                    && img.labels.get(sy as usize * img.w + sx as usize) == Some(&label)
                 {
                     scratch[y * w + x] = 1.0;
                 }
             }
         }
         // Two box blurs per axis: close to a Gaussian, in linear time.
-        let mut line = Vec::new();
         for _ in 0..2 {
             for y in 0..h {
-                box_blur(scratch, y * w, 1, w, r, &mut line);
+                box_blur(scratch, y * w, 1, w, r, line);
             }
             for x in 0..w {
-                box_blur(scratch, x, w, h, r, &mut line);
+                box_blur(scratch, x, w, h, r, line);
             }
         }
         for y in 0..h {
@@ -208,26 +220,22 @@ impl ShadowLight {
     }
 }
 
-/// The silhouette's pixel box `(x0, y0, x1, y1)`, ends exclusive; `None`
-/// when it is empty.
-fn bounds(sil: Silhouette<'_>) -> Option<(usize, usize, usize, usize)> {
-    if sil.label == 0 {
-        return None;
-    }
-    let mut b: Option<(usize, usize, usize, usize)> = None;
-    for (i, _) in sil
-        .labels
-        .iter()
-        .enumerate()
-        .filter(|(_, &l)| l == sil.label)
-    {
-        let (x, y) = (i % sil.w, i / sil.w);
-        b = Some(match b {
+/// Each label's pixel box, in one pass over the image (`None` for a label
+/// no pixel has; label 0 is nothing and never gets one).
+fn label_bounds(img: LabelImage<'_>) -> [Option<PixelBox>; 256] {
+    let mut boxes = [None; 256];
+    for (i, &l) in img.labels.iter().enumerate() {
+        if l == 0 {
+            continue;
+        }
+        let (x, y) = (i % img.w, i / img.w);
+        let b: &mut Option<PixelBox> = &mut boxes[usize::from(l)];
+        *b = Some(match *b {
             None => (x, y, x + 1, y + 1),
             Some((x0, y0, x1, y1)) => (x0.min(x), y0.min(y), x1.max(x + 1), y1.max(y + 1)),
         });
     }
-    b
+    boxes
 }
 
 /// Box blur of radius `r` (mean over 2r + 1 samples, the border clamped)
@@ -259,14 +267,8 @@ mod tests {
             .collect()
     }
 
-    /// The silhouette of label 1 in `labels`.
-    fn first(labels: &[u8], w: usize, h: usize) -> Silhouette<'_> {
-        Silhouette {
-            labels,
-            label: 1,
-            w,
-            h,
-        }
+    fn image(labels: &[u8], w: usize, h: usize) -> LabelImage<'_> {
+        LabelImage { labels, w, h }
     }
 
     /// A light from `[side, down, blur, opacity]`.
@@ -338,7 +340,7 @@ mod tests {
         let light = shadow_light([0.0, 0.15, 0.1, 0.5]);
         let mut rgb = vec![200u8; w * h * 3];
         let photo = |x: usize, y: usize| inside[y * w + x] == 0;
-        let sil = first(&inside, w, h);
+        let sil = image(&inside, w, h);
         light.cast(sil, whole(w, h), &mut rgb, photo, &mut Vec::new());
         let at = |x: usize, y: usize| rgb[(y * w + x) * 3];
         // The object's own pixels are never touched.
@@ -361,7 +363,7 @@ mod tests {
         let inside = square(w, h, 10, 8, 12);
         let light = shadow_light([0.2, 0.1, 0.08, 0.6]);
         let photo = |x: usize, y: usize| inside[y * w + x] == 0;
-        let sil = first(&inside, w, h);
+        let sil = image(&inside, w, h);
         let mut full = vec![180u8; w * h * 3];
         light.cast(sil, whole(w, h), &mut full, photo, &mut Vec::new());
         let part = PixelRect {
@@ -379,17 +381,16 @@ mod tests {
                 assert_eq!(a, b, "({x}, {y})");
             }
         }
-        // An empty silhouette (a label no pixel has, or label 0) casts nothing.
+        // An image without labels casts nothing.
         let mut rgb = vec![180u8; w * h * 3];
-        for label in [0, 2] {
-            let empty = Silhouette {
-                labels: &inside,
-                label,
-                w,
-                h,
-            };
-            light.cast(empty, whole(w, h), &mut rgb, photo, &mut Vec::new());
-        }
+        let none = vec![0u8; w * h];
+        light.cast(
+            image(&none, w, h),
+            whole(w, h),
+            &mut rgb,
+            photo,
+            &mut Vec::new(),
+        );
         assert!(rgb.iter().all(|&v| v == 180));
     }
 }
