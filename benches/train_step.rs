@@ -4,6 +4,10 @@
 //! forward only, forward + backward, and the full step (forward + backward + AdamW), with the
 //! losses of `bb8-train` (Eq. 4 and Eq. 1). The `_fused_relu` cases are the same nets with the
 //! ReLU fused into each conv op, as the trunk runs once it calls `Conv2dLayer::forward_act`.
+//! The `_batch_norm` cases are the nets as `bb8 train` trains them from scratch (a batch norm
+//! after every conv, batch statistics, `bb8_candle::ops::BatchNormRelu`); the
+//! `_candle_nn_batch_norm` cases run candle_nn's `BatchNorm` and a ReLU there instead, as
+//! training did before that op.
 //!
 //! Threads come from `RAYON_NUM_THREADS` (candle's own switch) and are part of the bench id:
 //! ```text
@@ -53,20 +57,24 @@ struct Case {
     flops_fwd: u64,
 }
 
-fn corner_case() -> Case {
+/// The corner net as shipped (`norm` false) or as `bb8 train` trains it from scratch, with a
+/// batch norm after every conv (`WindowNet::load_for_training`, batch statistics).
+fn corner_case(name: &'static str, norm: bool) -> Case {
     let vars = VarMap::new();
     let cfg = WindowNetConfig::corners_tiny(1);
-    let net = WindowNet::load(
-        VarBuilder::from_varmap(&vars, DType::F32, &Device::Cpu),
-        &cfg,
-    )
+    let vb = VarBuilder::from_varmap(&vars, DType::F32, &Device::Cpu);
+    let net = if norm {
+        WindowNet::load_for_training(vb, &cfg)
+    } else {
+        WindowNet::load(vb, &cfg)
+    }
     .expect("corner net");
     kaiming_init(&vars, SEED).unwrap();
     let s = cfg.input_px;
     Case {
-        name: "corners_tiny_64x64",
+        name,
         vars,
-        forward: Box::new(move |x| net.forward(x)),
+        forward: Box::new(move |x| net.forward_t(x, norm)),
         loss: corner_loss,
         input: uniform(&[BATCH, 3, s, s], -2.0, 2.0, 1),
         target: uniform(&[BATCH, cfg.out_dim], -1.0, 1.0, 2),
@@ -74,21 +82,25 @@ fn corner_case() -> Case {
     }
 }
 
-fn coarse_case() -> Case {
+/// The coarse net as shipped (`norm` false) or as `bb8 train` trains it from scratch
+/// (`SegNet::load_for_training`, batch statistics).
+fn coarse_case(name: &'static str, norm: bool) -> Case {
     let vars = VarMap::new();
     let cfg = SegNetConfig::coarse_tiny(1);
-    let net = SegNet::load(
-        VarBuilder::from_varmap(&vars, DType::F32, &Device::Cpu),
-        &cfg,
-    )
+    let vb = VarBuilder::from_varmap(&vars, DType::F32, &Device::Cpu);
+    let net = if norm {
+        SegNet::load_for_training(vb, &cfg)
+    } else {
+        SegNet::load(vb, &cfg)
+    }
     .expect("coarse net");
     kaiming_init(&vars, SEED).unwrap();
     let (w, h) = SEG_INPUT_WH;
     let (oh, ow) = cfg.out_hw(h, w);
     Case {
-        name: "coarse_tiny_512x384",
+        name,
         vars,
-        forward: Box::new(move |x| net.forward(x)),
+        forward: Box::new(move |x| net.forward_t(x, norm)),
         loss: seg_loss,
         input: uniform(&[BATCH, 3, h, w], -2.0, 2.0, 3),
         target: uniform(&[BATCH, cfg.n_objects, oh, ow], 0.0, 1.0, 4),
@@ -96,13 +108,23 @@ fn coarse_case() -> Case {
     }
 }
 
-/// The nets' trunk (`bb8_candle::nets::Trunk`: conv → ReLU → optional pool, tensors
-/// `{i}.weight|bias`) with the ReLU fused into the conv op (`Conv2dLayer::forward_act`): what
-/// the nets run once their trunk calls it. Same variables, same forward values.
-struct FusedTrunk(Vec<(Conv2dLayer, bool)>);
+/// How a bench-local trunk runs each layer.
+#[derive(Clone, Copy)]
+enum TrunkKind {
+    /// conv → ReLU with the ReLU fused into the conv op (`Conv2dLayer::forward_act`): what the
+    /// nets' plain trunk runs. Same variables, same forward values.
+    FusedRelu,
+    /// conv → candle_nn's `BatchNorm` (batch statistics) → ReLU: the training trunk as it ran
+    /// before `bb8_candle::ops::BatchNormRelu`, for the ratio in the same run.
+    CandleNnBatchNorm,
+}
 
-impl FusedTrunk {
-    fn load(vb: VarBuilder<'_>, c_in: usize, specs: &[ConvSpec]) -> Self {
+/// The nets' trunk (`bb8_candle::nets::Trunk`: conv → [norm →] ReLU → optional pool, tensors
+/// `{i}.weight|bias`, `{i}.bn.*`), run as [`TrunkKind`] says.
+struct BenchTrunk(Vec<(Conv2dLayer, Option<candle_nn::BatchNorm>, bool)>);
+
+impl BenchTrunk {
+    fn load(vb: VarBuilder<'_>, c_in: usize, specs: &[ConvSpec], kind: TrunkKind) -> Self {
         let mut c = c_in;
         let layers = specs
             .iter()
@@ -112,9 +134,20 @@ impl FusedTrunk {
                     .with_padding_px(s.padding())
                     .with_stride_px(s.stride)
                     .with_dilation_px(s.dilation);
-                let l = Conv2dLayer::load(vb.pp(i.to_string()), c, s.c_out, s.k, p).unwrap();
+                let vb_i = vb.pp(i.to_string());
+                let norm = match kind {
+                    TrunkKind::FusedRelu => None,
+                    TrunkKind::CandleNnBatchNorm => {
+                        let cfg = candle_nn::BatchNormConfig {
+                            eps: 1e-5,
+                            ..Default::default()
+                        };
+                        Some(candle_nn::batch_norm(s.c_out, cfg, vb_i.pp("bn")).unwrap())
+                    }
+                };
+                let l = Conv2dLayer::load(vb_i, c, s.c_out, s.k, p).unwrap();
                 c = s.c_out;
-                (l, s.pool)
+                (l, norm, s.pool)
             })
             .collect();
         Self(layers)
@@ -122,8 +155,11 @@ impl FusedTrunk {
 
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut x = x.clone();
-        for (conv, pool) in &self.0 {
-            x = conv.forward_act(&x, Activation::Relu)?;
+        for (conv, norm, pool) in &self.0 {
+            x = match norm {
+                None => conv.forward_act(&x, Activation::Relu)?,
+                Some(bn) => bn.forward_train(&conv.forward(&x)?)?.relu()?,
+            };
             if *pool {
                 x = max_pool2x2(&x)?;
             }
@@ -132,12 +168,12 @@ impl FusedTrunk {
     }
 }
 
-/// The corner net with [`FusedTrunk`]: the trunk, then `fc.{j}` linears with ReLU between.
-fn corner_fused_case() -> Case {
+/// The corner net with a [`BenchTrunk`]: the trunk, then `fc.{j}` linears with ReLU between.
+fn corner_bench_trunk_case(name: &'static str, kind: TrunkKind) -> Case {
     let vars = VarMap::new();
     let cfg = WindowNetConfig::corners_tiny(1);
     let vb = VarBuilder::from_varmap(&vars, DType::F32, &Device::Cpu);
-    let trunk = FusedTrunk::load(vb.pp("trunk"), cfg.kind.in_channels(), &cfg.layers);
+    let trunk = BenchTrunk::load(vb.pp("trunk"), cfg.kind.in_channels(), &cfg.layers, kind);
     let mut prev = cfg.flat_len();
     let fc: Vec<_> = cfg
         .hidden
@@ -153,7 +189,7 @@ fn corner_fused_case() -> Case {
     kaiming_init(&vars, SEED).unwrap();
     let s = cfg.input_px;
     Case {
-        name: "corners_tiny_64x64_fused_relu",
+        name,
         vars,
         forward: Box::new(move |x| {
             let mut x = trunk.forward(x)?.flatten_from(1)?;
@@ -172,19 +208,19 @@ fn corner_fused_case() -> Case {
     }
 }
 
-/// The coarse net with [`FusedTrunk`] and its 1×1 head.
-fn coarse_fused_case() -> Case {
+/// The coarse net with a [`BenchTrunk`] and its 1×1 head.
+fn coarse_bench_trunk_case(name: &'static str, kind: TrunkKind) -> Case {
     let vars = VarMap::new();
     let cfg = SegNetConfig::coarse_tiny(1);
     let vb = VarBuilder::from_varmap(&vars, DType::F32, &Device::Cpu);
-    let trunk = FusedTrunk::load(vb.pp("trunk"), 3, &cfg.layers);
+    let trunk = BenchTrunk::load(vb.pp("trunk"), 3, &cfg.layers, kind);
     let c = cfg.layers.last().map_or(3, |l| l.c_out);
     let head = Conv2dLayer::load(vb.pp("head"), c, cfg.n_objects, 1, ConvParams::new()).unwrap();
     kaiming_init(&vars, SEED).unwrap();
     let (w, h) = SEG_INPUT_WH;
     let (oh, ow) = cfg.out_hw(h, w);
     Case {
-        name: "coarse_tiny_512x384_fused_relu",
+        name,
         vars,
         forward: Box::new(move |x| head.forward(&trunk.forward(x)?)),
         loss: seg_loss,
@@ -198,11 +234,19 @@ fn bench(c: &mut Criterion) {
     let threads = candle_core::utils::get_num_threads();
     let mut group = c.benchmark_group("train_step");
     group.sample_size(10);
+    use TrunkKind::{CandleNnBatchNorm, FusedRelu};
     let cases = [
-        corner_case(),
-        corner_fused_case(),
-        coarse_case(),
-        coarse_fused_case(),
+        corner_case("corners_tiny_64x64", false),
+        corner_bench_trunk_case("corners_tiny_64x64_fused_relu", FusedRelu),
+        corner_case("corners_tiny_64x64_batch_norm", true),
+        corner_bench_trunk_case("corners_tiny_64x64_candle_nn_batch_norm", CandleNnBatchNorm),
+        coarse_case("coarse_tiny_512x384", false),
+        coarse_bench_trunk_case("coarse_tiny_512x384_fused_relu", FusedRelu),
+        coarse_case("coarse_tiny_512x384_batch_norm", true),
+        coarse_bench_trunk_case(
+            "coarse_tiny_512x384_candle_nn_batch_norm",
+            CandleNnBatchNorm,
+        ),
     ];
     for case in cases {
         let named: Vec<(String, Var)> = {

@@ -1,11 +1,11 @@
 //! A plain convolutional trunk: a list of conv → ReLU layers, with optional
 //! 2×2 max pooling after a layer. Every BB8 net here is built from one.
 
-use candle_core::{Module, ModuleT, Result, Tensor};
+use candle_core::{Module, Result, Tensor};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
-use crate::ops::{max_pool2x2, Activation, Conv2dLayer, ConvParams};
+use crate::ops::{max_pool2x2, Activation, BatchNormRelu, Conv2dLayer, ConvParams};
 
 /// One conv layer of a trunk (square kernel, zero padding that keeps the size
 /// at stride 1: `padding = dilation · (k − 1) / 2`).
@@ -132,7 +132,7 @@ pub struct Trunk {
 #[derive(Debug, Clone)]
 struct Layer {
     conv: Conv2dLayer,
-    norm: Option<candle_nn::BatchNorm>,
+    norm: Option<BatchNormRelu>,
     pool: bool,
 }
 
@@ -164,11 +164,7 @@ impl Trunk {
                 .with_dilation_px(s.dilation);
             let vb_i = vb.pp(i.to_string());
             let norm = if norm {
-                let cfg = candle_nn::BatchNormConfig {
-                    eps: BATCH_NORM_EPS,
-                    ..Default::default()
-                };
-                Some(candle_nn::batch_norm(s.c_out, cfg, vb_i.pp("bn"))?)
+                Some(BatchNormRelu::load(vb_i.pp("bn"), s.c_out, BATCH_NORM_EPS)?)
             } else {
                 None
             };
@@ -190,7 +186,7 @@ impl Trunk {
         for l in &self.layers {
             x = match &l.norm {
                 None => l.conv.forward_act(&x, Activation::Relu)?,
-                Some(bn) => bn.forward_t(&l.conv.forward(&x)?, train)?.relu()?,
+                Some(bn) => bn.forward_t(&l.conv.forward(&x)?, train)?,
             };
             if l.pool {
                 x = max_pool2x2(&x)?;

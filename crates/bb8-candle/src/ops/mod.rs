@@ -6,11 +6,15 @@
 //!   direct SIMD forward instead (`direct.rs`).
 //! - [`conv2d_bias_act`]: the same with the bias add and ReLU fused into the op, forward and
 //!   backward (what [`Conv2dLayer::forward_act`] runs).
+//! - [`batch_norm_relu_train`] / [`BatchNormRelu`]: training-time batch norm and ReLU as one
+//!   op, forward and backward (candle_nn's batch norm is about ten full passes each way).
 //! - [`adamw_update`]: one AdamW step of a variable in place, bit for bit the tensor-op formula.
 //! - [`max_pool2x2`], [`upsample_nearest2x`]: replacements for candle ops whose gradients are
 //!   wrong (shared/notes/candle-cpu.md §1.2).
 
 mod adamw;
+mod batch_norm;
+mod batch_norm_layer;
 mod conv;
 mod conv_layer;
 mod direct;
@@ -24,6 +28,8 @@ mod scratch;
 mod strided;
 
 pub use adamw::{adamw_update, AdamWUpdate};
+pub use batch_norm::{batch_norm_relu_train, channel_stats, ChannelStats};
+pub use batch_norm_layer::{BatchNormRelu, BATCH_NORM_MOMENTUM};
 pub use conv::conv2d;
 pub use conv_layer::Conv2dLayer;
 pub use epilogue::Activation;
