@@ -29,3 +29,22 @@ mkdir -p docs/eval/known_boxes
   echo "## bb8 eval --known-boxes: python3 scripts/localisation_errors.py docs/eval/known_boxes/results_lmo-dev.csv $lmo"
   python3 scripts/localisation_errors.py docs/eval/known_boxes/results_lmo-dev.csv "$lmo"
 } > docs/eval/localisation.txt
+# Which way the real whites are off (session 22): the coarse net's maps on the frames as they are
+# and with one colour channel scaled, then the whole pipeline on the frames with green x 0.92.
+wb=$(mktemp -d)
+{
+  echo "## python3 scripts/seg_maps.py $weights $lmo OUT"
+  python3 scripts/seg_maps.py "$weights" "$lmo" "$wb/maps-as-is" | grep -v "sheets in"
+  for change in "green 0.92" "green 1.08" "red 0.92" "red 1.08" "blue 0.92" "blue 1.08"; do
+    set -- $change
+    echo
+    echo "## $1 x $2: python3 scripts/recolour_diag.py $lmo COPY $1 $2; python3 scripts/seg_maps.py $weights COPY OUT"
+    python3 scripts/recolour_diag.py "$lmo" "$wb/$1-$2" "$1" "$2"
+    python3 scripts/seg_maps.py "$weights" "$wb/$1-$2" "$wb/maps-$1-$2" | grep -v "sheets in"
+  done
+  echo
+  echo "## green x 0.92: bb8 eval --dataset COPY --weights $weights"
+  "$bb8" eval --dataset "$wb/green-0.92" --weights "$weights" --out "$wb/green.csv" \
+      | sed -n '/^object /,/^mean over objects/p'
+} > docs/eval/white_balance.txt
+rm -rf "$wb"

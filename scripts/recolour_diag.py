@@ -9,13 +9,15 @@ for `scripts/seg_maps.py` or `bb8 eval` to be run on:
     objects F       the targets' visible pixels times F
     background F    all other pixels times F
     warm            every pixel times (1, 0.95, 0.85)
+    red|green|blue F  that channel of every pixel times F (also on a real split: session 22's
+                    white-balance check)
   real split, with the two copies of it that `paste_renders` writes (our renders over the real objects
   at their true poses, PASTED; and one object per image on grey, `--background gray --isolate`, ISO):
     match-real      our pasted render of each object recoloured per channel to the real object's mean
                     colour (the mean over all the images of its pixels that the paste changed)
     match-grey      the same, with one gain for the three channels (their mean), so only the brightness
 
-usage: scripts/recolour_diag.py SRC OUT MODE [F]              (synthetic modes; SRC a BOP folder)
+usage: scripts/recolour_diag.py SRC OUT MODE [F]              (the modes above; SRC a BOP folder)
        scripts/recolour_diag.py PASTED OUT MODE --real REAL --iso ISO   (match-*; REAL, ISO: BOP folders)
 
 Session 20 found with it that a per-channel tint of a few percent hides the white objects from the
@@ -32,6 +34,7 @@ import numpy as np
 from PIL import Image
 
 WARM = np.array([1.0, 0.95, 0.85])
+CHANNELS = {"red": 0, "green": 1, "blue": 2}
 
 
 def load(p):
@@ -54,6 +57,8 @@ def synthetic(src, out, mode, f):
             x[m] *= f
         elif mode == "background":
             x[~m] *= f
+        elif mode in CHANNELS:
+            x[..., CHANNELS[mode]] *= f
         else:
             x = x * WARM
         save(x, out / p.relative_to(src))
@@ -100,7 +105,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("src", type=Path)
     ap.add_argument("out", type=Path)
-    ap.add_argument("mode", choices=["gain", "objects", "background", "warm", "match-real", "match-grey"])
+    modes = ["gain", "objects", "background", "warm", *CHANNELS, "match-real", "match-grey"]
+    ap.add_argument("mode", choices=modes)
     ap.add_argument("factor", type=float, nargs="?", default=1.0)
     ap.add_argument("--real", type=Path)
     ap.add_argument("--iso", type=Path)

@@ -29,6 +29,11 @@ pub struct LightArgs {
     /// object, 0-0.5 [default: 0: none]
     #[arg(long, value_name = "FRACTION")]
     object_tint: Option<f64>,
+    /// Largest relative change of the light's green channel, drawn per sample: a white
+    /// balance's green-magenta tint, which the colour temperature alone never gives, 0-0.3
+    /// [default: 0: none]
+    #[arg(long, value_name = "FRACTION")]
+    light_green_tint: Option<f64>,
 }
 
 impl LightArgs {
@@ -49,6 +54,9 @@ impl LightArgs {
         }
         if let Some(t) = self.object_tint {
             cfg.object_tint = t;
+        }
+        if let Some(t) = self.light_green_tint {
+            cfg.green_tint = t;
         }
         cfg.validate()
             .map_err(|e| CliError::input(format!("light options: {e}")))?;
@@ -88,6 +96,7 @@ mod tests {
             light_specular: None,
             light_shininess: None,
             object_tint: None,
+            light_green_tint: None,
         };
         assert_eq!(none.config().unwrap(), LightConfig::default());
         for bad in [
@@ -107,6 +116,10 @@ mod tests {
                 object_tint: Some(0.7),
                 ..none
             },
+            LightArgs {
+                light_green_tint: Some(0.4),
+                ..none
+            },
         ] {
             assert!(bad.config().is_err(), "{bad:?}");
         }
@@ -116,10 +129,11 @@ mod tests {
             light_specular: Some((0.1, 0.5)),
             light_shininess: Some((8.0, 32.0)),
             object_tint: Some(0.2),
+            light_green_tint: Some(0.08),
         };
         let cfg = args.config().unwrap();
         assert_eq!((cfg.ambient, cfg.diffuse), ((0.3, 0.9), (0.2, 1.0)));
-        assert_eq!(cfg.object_tint, 0.2);
+        assert_eq!((cfg.object_tint, cfg.green_tint), (0.2, 0.08));
         assert_eq!((cfg.specular, cfg.shininess), ((0.1, 0.5), (8.0, 32.0)));
     }
 }

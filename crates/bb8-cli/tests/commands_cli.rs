@@ -175,6 +175,10 @@ fn synth_and_train_reject_bad_input_without_leaving_files() {
             "highlight exponent range 0.5,8",
         ),
         (
+            ["--out", w, "--light-green-tint", "0.5"],
+            "green tint 0.5: needs 0-0.3",
+        ),
+        (
             ["--out", "/nonexistent-dir/x.safetensors", "--batch", "4"],
             "/nonexistent-dir",
         ),

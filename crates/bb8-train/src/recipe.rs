@@ -419,7 +419,7 @@ pub fn train_all(
 
 /// The light ranges of a generator's samples, as the provenance records
 /// them (the highlight ranges only when there are highlights and the object
-/// tint only when there is one, so sets without them read as before).
+/// and green tints only when there are, so sets without them read as before).
 fn light_json(cfg: &LightConfig) -> serde_json::Value {
     let mut light = json!({
         "ambient": cfg.ambient,
@@ -432,6 +432,9 @@ fn light_json(cfg: &LightConfig) -> serde_json::Value {
     }
     if cfg.object_tint > 0.0 {
         light["object_tint"] = json!(cfg.object_tint);
+    }
+    if cfg.green_tint > 0.0 {
+        light["green_tint"] = json!(cfg.green_tint);
     }
     light
 }
@@ -544,6 +547,10 @@ mod tests {
         let mut tinted = plain;
         tinted.object_tint = 0.2;
         assert_eq!(light_json(&tinted)["object_tint"], json!(0.2));
+        assert!(light_json(&tinted).get("green_tint").is_none());
+        let mut green = plain;
+        green.green_tint = 0.08;
+        assert_eq!(light_json(&green)["green_tint"], json!(0.08));
     }
 
     #[test]

@@ -71,6 +71,15 @@ pub struct LightConfig {
     /// of white. `0`, the default, changes nothing and draws nothing from
     /// the random stream; at most [`MAX_OBJECT_TINT`].
     pub object_tint: f64,
+    /// Largest relative change of the light's green channel, drawn once per
+    /// light (so everything rendered in a sample shares it): a white
+    /// balance's tint, the green–magenta axis off the black-body locus that
+    /// fluorescent and LED light and a camera's colour response add and that
+    /// [`Self::kelvin`] alone never gives (in the black-body table green is
+    /// never above the mean of red and blue). `0`, the default, changes
+    /// nothing and draws nothing from the random stream; at most
+    /// [`MAX_GREEN_TINT`].
+    pub green_tint: f64,
 }
 
 impl Default for LightConfig {
@@ -86,6 +95,7 @@ impl Default for LightConfig {
             specular: (0.0, 0.0),
             shininess: DEFAULT_SHININESS_RANGE,
             object_tint: 0.0,
+            green_tint: 0.0,
         }
     }
 }
@@ -100,6 +110,9 @@ pub const MAX_SHININESS: f64 = 1000.0;
 /// (a channel may then go from half to one and a half of its colour).
 pub const MAX_OBJECT_TINT: f64 = 0.5;
 
+/// Largest [`LightConfig::green_tint`] [`LightConfig::validate`] accepts.
+pub const MAX_GREEN_TINT: f64 = 0.3;
+
 /// Largest ambient or directional intensity [`LightConfig::validate`]
 /// accepts: 4 saturates any surface colour but the darkest.
 pub const MAX_LIGHT_INTENSITY: f64 = 4.0;
@@ -108,7 +121,8 @@ impl LightConfig {
     /// Checks the ranges: intensities (ambient, diffuse, specular) finite
     /// with `0 ≤ lo ≤ hi ≤` [`MAX_LIGHT_INTENSITY`], temperatures
     /// `0 < lo ≤ hi`, exponents `1 ≤ lo ≤ hi ≤` [`MAX_SHININESS`], the angle
-    /// in 0–90°, the object tint in 0–[`MAX_OBJECT_TINT`].
+    /// in 0–90°, the object tint in 0–[`MAX_OBJECT_TINT`], the green tint in
+    /// 0–[`MAX_GREEN_TINT`].
     pub fn validate(&self) -> Result<(), String> {
         // Each bounded range: its name, (low, high), and the bounds it must keep.
         for (name, (lo, hi), min, max) in [
@@ -136,6 +150,10 @@ impl LightConfig {
         let t = self.object_tint;
         if !(0.0..=MAX_OBJECT_TINT).contains(&t) {
             return Err(format!("object tint {t}: needs 0-{MAX_OBJECT_TINT}"));
+        }
+        let g = self.green_tint;
+        if !(0.0..=MAX_GREEN_TINT).contains(&g) {
+            return Err(format!("green tint {g}: needs 0-{MAX_GREEN_TINT}"));
         }
         Ok(())
     }
@@ -171,7 +189,10 @@ impl LightConfig {
         let sin_t = (1.0 - cos_t * cos_t).max(0.0).sqrt();
         let phi = rng.uniform(0.0, core::f64::consts::TAU);
         let dir_cam = Vector3::new(sin_t * phi.cos(), sin_t * phi.sin(), -cos_t);
-        let tint = blackbody_rgb(rng.uniform(self.kelvin.0, self.kelvin.1));
+        let mut tint = blackbody_rgb(rng.uniform(self.kelvin.0, self.kelvin.1));
+        if self.green_tint > 0.0 {
+            tint[1] *= 1.0 + rng.uniform(-self.green_tint, self.green_tint);
+        }
         let a = rng.uniform(self.ambient.0, self.ambient.1);
         let d = rng.uniform(self.diffuse.0, self.diffuse.1);
         let lighting = Lighting::new(
@@ -251,6 +272,14 @@ mod tests {
                 object_tint: f64::NAN,
                 ..LightConfig::default()
             },
+            LightConfig {
+                green_tint: MAX_GREEN_TINT + 0.01,
+                ..LightConfig::default()
+            },
+            LightConfig {
+                green_tint: -0.1,
+                ..LightConfig::default()
+            },
         ];
         for cfg in bad {
             assert!(cfg.validate().is_err(), "{cfg:?}");
@@ -326,5 +355,42 @@ mod tests {
             );
         }
         assert!(spread[0] < -0.15 && spread[1] > 0.15, "{spread:?}");
+    }
+
+    /// The green tint scales the light's green (ambient, directional and
+    /// highlight alike) by one factor in 1 ± the tint per light and leaves
+    /// red, blue and the direction as the black body gave them.
+    #[test]
+    fn green_tints_scale_the_lights_green_only_when_asked_for() {
+        let plain = LightConfig {
+            specular: (0.1, 0.5),
+            ..LightConfig::default()
+        };
+        let tinted = LightConfig {
+            green_tint: 0.1,
+            ..plain
+        };
+        assert!(tinted.validate().is_ok());
+        let mut spread = [0.0f64; 2];
+        for seed in 0..300 {
+            let mut r = Pcg32::new(seed, 7);
+            let t = tinted.sample(&mut r);
+            // The same draws but one: red and blue keep their ratio to each other.
+            let g_ratio = t.ambient_rgb[1] / t.ambient_rgb[0];
+            let rb = t.ambient_rgb[2] / t.ambient_rgb[0];
+            let mut r0 = Pcg32::new(seed, 7);
+            let p = plain.sample(&mut r0);
+            assert!(rb.is_finite() && g_ratio.is_finite());
+            let f = t.diffuse_rgb[1] / t.diffuse_rgb[0] / (p.diffuse_rgb[1] / p.diffuse_rgb[0]);
+            let fa = g_ratio / (p.ambient_rgb[1] / p.ambient_rgb[0]);
+            assert!((0.9..=1.1).contains(&f), "{f}");
+            assert!((f - fa).abs() < 1e-12);
+            let fs =
+                t.specular_rgb[1] / t.specular_rgb[0] / (p.specular_rgb[1] / p.specular_rgb[0]);
+            assert!((f - fs).abs() < 1e-12);
+            assert!((rb - p.ambient_rgb[2] / p.ambient_rgb[0]).abs() < 1e-12);
+            spread = [spread[0].min(f - 1.0), spread[1].max(f - 1.0)];
+        }
+        assert!(spread[0] < -0.08 && spread[1] > 0.08, "{spread:?}");
     }
 }
