@@ -246,22 +246,13 @@ impl CustomOp3 for BnRelu {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let ops = ((s1, l1), (s2, l2), (s3, l3));
-        let y = match (s1, s2, s3) {
-            (CpuStorage::F32(_), CpuStorage::F32(_), CpuStorage::F32(_)) => {
-                self.forward::<f32>(ops.0, ops.1, ops.2)?
-            }
-            (CpuStorage::F64(_), CpuStorage::F64(_), CpuStorage::F64(_)) => {
-                self.forward::<f64>(ops.0, ops.1, ops.2)?
-            }
-            (a, b, c) => bail!(
-                "{}: f32 or f64 operands of one dtype expected, got {:?}, {:?} and {:?}",
-                self.name(),
-                a.dtype(),
-                b.dtype(),
-                c.dtype()
-            ),
-        };
+        let ops = [(s1, l1), (s2, l2), (s3, l3)];
+        let y = dispatch3(
+            self.name(),
+            ops,
+            |[x, g, b]| self.forward::<f32>(x, g, b),
+            |[x, g, b]| self.forward::<f64>(x, g, b),
+        )?;
         Ok((y, l1.shape().clone()))
     }
 
