@@ -4,8 +4,10 @@
 The corner net g (`WindowNetConfig::corners_tiny(1)`, 64x64 windows) and the coarse
 segmentation net f1 (`SegNetConfig::coarse_tiny(1)`, 512x384 frames), batch 16, timed as forward,
 forward + backward, and the full step with AdamW (lr 1e-3, betas 0.9/0.999, eps 1e-8,
-weight decay 0.01, as bb8-train's defaults). Run it right after the Rust bench, with the same
-thread count:
+weight decay 0.01, as bb8-train's defaults). The `_batch_norm` cases put a BatchNorm2d (train
+mode, batch statistics) between each conv and its ReLU, as `bb8 train` trains a net from scratch
+(the Rust bench's `_batch_norm` cases). Run it right after the Rust bench, with the same thread
+count:
 
     python3 benches/train_step_peer.py --threads 1
     python3 benches/train_step_peer.py --threads 2
@@ -30,17 +32,19 @@ COARSE_LAYERS = [(8, 3, 2, 1), (16, 3, 2, 1), (32, 3, 2, 1), (48, 3, 2, 1),
                  (48, 3, 1, 2), (48, 3, 1, 4)]
 
 
-def trunk(c_in, layers):
+def trunk(c_in, layers, norm):
     mods = []
     for c_out, k, s, d in layers:
-        mods += [nn.Conv2d(c_in, c_out, k, stride=s, padding=d * (k - 1) // 2, dilation=d),
-                 nn.ReLU()]
+        mods.append(nn.Conv2d(c_in, c_out, k, stride=s, padding=d * (k - 1) // 2, dilation=d))
+        if norm:
+            mods.append(nn.BatchNorm2d(c_out, eps=1e-5, momentum=0.1))
+        mods.append(nn.ReLU())
         c_in = c_out
     return mods, c_in
 
 
-def corner_net():
-    mods, c = trunk(3, CORNER_LAYERS)
+def corner_net(norm=False):
+    mods, c = trunk(3, CORNER_LAYERS, norm)
     side = 64
     for _, _, s, _ in CORNER_LAYERS:
         side = (side + 2 - 2 - 1) // s + 1
@@ -48,8 +52,8 @@ def corner_net():
                          nn.Linear(256, 16))
 
 
-def coarse_net():
-    mods, c = trunk(3, COARSE_LAYERS)
+def coarse_net(norm=False):
+    mods, c = trunk(3, COARSE_LAYERS, norm)
     return nn.Sequential(*mods, nn.Conv2d(c, 1, 1))
 
 
@@ -83,12 +87,14 @@ def main():
     torch.set_num_threads(args.threads)
     torch.manual_seed(7)
 
-    cases = [
-        ("corners_tiny_64x64", corner_net(), corner_loss,
-         torch.rand(BATCH, 3, 64, 64) * 4 - 2, torch.rand(BATCH, 16) * 2 - 1),
-        ("coarse_tiny_512x384", coarse_net(), seg_loss,
-         torch.rand(BATCH, 3, 384, 512) * 4 - 2, torch.rand(BATCH, 1, 24, 32)),
-    ]
+    cases = []
+    for suffix, norm in [("", False), ("_batch_norm", True)]:
+        cases += [
+            ("corners_tiny_64x64" + suffix, corner_net(norm), corner_loss,
+             torch.rand(BATCH, 3, 64, 64) * 4 - 2, torch.rand(BATCH, 16) * 2 - 1),
+            ("coarse_tiny_512x384" + suffix, coarse_net(norm), seg_loss,
+             torch.rand(BATCH, 3, 384, 512) * 4 - 2, torch.rand(BATCH, 1, 24, 32)),
+        ]
     print(f"torch {torch.__version__}, {torch.get_num_threads()} thread(s), batch {BATCH}")
     for name, net, loss_fn, x, t in cases:
         opt = torch.optim.AdamW(net.parameters(), lr=1e-3, betas=(0.9, 0.999), eps=1e-8,
