@@ -74,9 +74,9 @@ pub fn batch_norm_relu_train(
     Ok((x.apply_op3(&gamma, &beta, op)?, stats))
 }
 
-/// The per-channel mean and biased variance of a contiguous NCHW `x`, summed in f64.
+/// The per-channel mean and biased variance of an NCHW `x`, summed in f64.
 pub fn channel_stats(x: &Tensor) -> Result<ChannelStats> {
-    let (n, c, h, w) = x.dims4()?;
+    let (n, _, h, w) = x.dims4()?;
     let x = x.contiguous()?;
     let sums = x.apply_op1_no_bwd(&MomentSums)?.to_vec2::<f64>()?;
     let count = n * h * w;
@@ -87,7 +87,6 @@ pub fn channel_stats(x: &Tensor) -> Result<ChannelStats> {
         .zip(&mean)
         .map(|(s2, mu)| (s2 / m - mu * mu).max(0.0))
         .collect();
-    debug_assert_eq!(sums[0].len(), c);
     Ok(ChannelStats { mean, var, count })
 }
 
