@@ -224,6 +224,13 @@ pub struct EstimateOptions {
     /// EPnP and the candidate verifier keeps the most probable pose, as
     /// among range hypotheses (needs the verifier). Not in the paper.
     pub window_scales: Vec<f64>,
+    /// Re-centring passes after the candidate is chosen (0 to
+    /// [`MAX_RECENTRE_PASSES`]; default 0, the paper): the window again,
+    /// centred on the box of the pose's silhouette and sized from it, through
+    /// the corner net and EPnP. With the set's candidate verifier the more
+    /// probable of the two poses is kept, without it the new one. Needs the
+    /// object's mesh. Not in the paper.
+    pub recentre_passes: usize,
 }
 
 impl Default for EstimateOptions {
@@ -238,9 +245,13 @@ impl Default for EstimateOptions {
             box_depth: BoxDepth::Off,
             range_choice: RangeChoice::Classifier,
             window_scales: vec![1.0],
+            recentre_passes: 0,
         }
     }
 }
+
+/// Most re-centring passes ([`EstimateOptions::recentre_passes`]).
+pub const MAX_RECENTRE_PASSES: usize = 4;
 
 /// The error for an option that needs the set's candidate verifier.
 fn no_verifier(asked: &str) -> Error {
@@ -461,6 +472,17 @@ impl Bb8 {
                 self.refine_ctx(self.objects[i].info.obj_id, opts.refine_kind)?;
             }
         }
+        if opts.recentre_passes > MAX_RECENTRE_PASSES {
+            return Err(Error::input(format!(
+                "{} re-centring passes asked; at most {MAX_RECENTRE_PASSES}",
+                opts.recentre_passes
+            )));
+        }
+        if opts.recentre_passes > 0 {
+            for &i in &wanted {
+                self.mesh_of(self.objects[i].info.obj_id, "re-centring projects")?;
+            }
+        }
         let compare = opts.candidates > 1 && opts.known_boxes.is_none();
         let verifier = match (&self.meta.verifier, compare) {
             (Some(v), true) => Some(v),
@@ -495,10 +517,16 @@ impl Bb8 {
             pools.iter().map(|(mine, _)| pick_candidate(mine)).collect()
         };
         let mut out = Vec::new();
-        for ((mine, t), pick) in pools.into_iter().zip(picks) {
+        let mut scratch = AgreementScratch::default();
+        for ((mine, mut t), pick) in pools.into_iter().zip(picks) {
             let Some(mut best) = pick.and_then(|c| mine.into_iter().nth(c)) else {
                 continue;
             };
+            for _ in 0..opts.recentre_passes {
+                let (kept, spent) = self.recentre(image, k, best, opts, &mut scratch)?;
+                best = kept;
+                t.add_window_stages(&spent);
+            }
             best.p.t = t;
             out.push(self.finish(image, k, best, opts)?);
         }
@@ -601,7 +629,7 @@ impl Bb8 {
         let groups = map_objects(&located, |&(i, loc)| {
             let mut t = shared;
             t.fine_s = loc.fine_s;
-            self.prepare(image, i, loc, t, opts)
+            self.prepare(image, i, loc, &loc.box_px, t, opts)
         })?;
         let sizes: Vec<usize> = groups.iter().map(Vec::len).collect();
         let mut prepared: Vec<Prepared> = groups.into_iter().flatten().collect();
@@ -839,19 +867,22 @@ impl Bb8 {
     /// (§3.3): for each of `opts.window_scales` (the window's side times
     /// it), one hypothesis with the classifier's range (or none without a
     /// classifier), or with [`RangeChoice::Verifier`] for a symmetric object
-    /// one unmirrored and one mirrored ([`crate::range_choice`]).
+    /// one unmirrored and one mirrored ([`crate::range_choice`]). The
+    /// windows are centred on `loc.center_px` and sized from `side_box_px`
+    /// (the located box, or on re-centring the pose's silhouette box).
     fn prepare(
         &self,
         image: &ImageRgb8<'_>,
         i: usize,
         loc: Located,
+        side_box_px: &Box2,
         mut t: StageTimings,
         opts: &EstimateOptions,
     ) -> Result<Vec<Prepared>> {
         let choice = opts.range_choice;
         let obj = &self.objects[i];
         let rule = self.meta.window_rule;
-        let side = rule.margin * loc.box_px.width().max(loc.box_px.height()).max(1.0);
+        let side = rule.margin * side_box_px.width().max(side_box_px.height()).max(1.0);
         let window = Window::centered(&loc.center_px, side, rule.size_px)?;
         let s = rule.size_px;
         let symmetric = obj.symmetry != Symmetry::None;
@@ -1106,6 +1137,80 @@ impl Bb8 {
             box_iou: silhouette_box_px(mesh.positions_mm(), &pose.pose, k)
                 .map_or(0.0, |b| b.iou(&s.p.loc.soft_box_px)),
         })
+    }
+
+    /// One re-centring pass ([`EstimateOptions::recentre_passes`]) of the
+    /// chosen candidate `s`: its hypotheses again (ranges and window scales,
+    /// as [`Bb8::prepare`] makes them) with the windows centred on the box of
+    /// its pose's silhouette and sized from that box, through the corner net
+    /// and EPnP. With the set's verifier, the more probable of `s` and the
+    /// new pose is kept (`s` on a tie); without it, the new pose whenever it
+    /// has one. Returns the kept candidate (located box, score and rank
+    /// unchanged) and the time the pass spent.
+    fn recentre(
+        &self,
+        image: &ImageRgb8<'_>,
+        k: &Intrinsics,
+        mut s: Solved,
+        opts: &EstimateOptions,
+        scratch: &mut AgreementScratch,
+    ) -> Result<(Solved, StageTimings)> {
+        let mut spent = StageTimings::default();
+        let Some(pose) = s.pose.as_ref() else {
+            return Ok((s, spent));
+        };
+        let mesh = self.mesh_of(self.objects[s.p.i].info.obj_id, "re-centring projects")?;
+        let silhouette = match silhouette_box_px(mesh.positions_mm(), &pose.pose, k) {
+            Ok(b) => b,
+            // A pose with a vertex behind the camera has no silhouette box.
+            Err(bb8_core::GeomError::BehindCamera) => return Ok((s, spent)),
+            Err(e) => return Err(e.into()),
+        };
+        let loc = Located {
+            center_px: silhouette.center(),
+            ..s.p.loc
+        };
+        let mut prepared = self.prepare(
+            image,
+            s.p.i,
+            loc,
+            &silhouette,
+            StageTimings::default(),
+            opts,
+        )?;
+        let rows = self.corner_rows(&mut prepared)?;
+        let group = prepared
+            .into_iter()
+            .zip(&rows)
+            .map(|(p, row)| self.solve(k, p, row))
+            .collect::<Result<Vec<_>>>()?;
+        let Some(mut new) = self.keep_most_probable(image, k, group, scratch)? else {
+            return Ok((s, spent));
+        };
+        spent.add_window_stages(&new.p.t);
+        if new.pose.is_none() {
+            return Ok((s, spent));
+        }
+        let Some(v) = self.meta.verifier.as_ref() else {
+            new.verification = s.verification;
+            return Ok((new, spent));
+        };
+        let t0 = Instant::now();
+        let mut probability = |c: &mut Solved| -> Result<f64> {
+            if c.features.is_none() {
+                c.features = Some(self.features(image, k, c, scratch)?);
+            }
+            Ok(c.features.as_ref().map_or(0.0, |f| v.probability(f)))
+        };
+        let (p_old, p_new) = (probability(&mut s)?, probability(&mut new)?);
+        spent.verify_s += t0.elapsed().as_secs_f64();
+        if p_new > p_old {
+            // A verification is reported only where the first pass gave one.
+            new.verification = s.verification.map(|_| p_new);
+            Ok((new, spent))
+        } else {
+            Ok((s, spent))
+        }
     }
 
     /// The estimate of a chosen candidate: its refinement iterations (§3.4)

@@ -21,6 +21,7 @@ use std::time::Instant;
 
 use bb8_candle::json::{EstimateRecord, ImageRecord};
 use bb8_candle::pipeline::MAX_CANDIDATES;
+use bb8_candle::pipeline::MAX_RECENTRE_PASSES;
 use bb8_candle::refine::MAX_REFINE_ITERATIONS;
 use bb8_candle::{Bb8, Estimate, EstimateOptions, ImageRgb8};
 use bb8_core::{Bbox3, Intrinsics};
@@ -131,6 +132,12 @@ pub struct EstimateArgs {
     /// candidate). Default: 0.9,1,1.1 for a set with a verifier, else 1
     #[arg(long, value_name = "F,F,...", value_delimiter = ',')]
     window_scales: Option<Vec<f64>>,
+    /// Re-centring passes, 0 to 4 (not in the paper): each poses the chosen candidate again in a
+    /// window centred on and sized from its pose's silhouette box; with the set's candidate
+    /// verifier the more probable pose is kept. Needs the objects' meshes
+    #[arg(long, value_name = "N", default_value_t = 0,
+          value_parser = clap::value_parser!(u16).range(0..=MAX_RECENTRE_PASSES as i64))]
+    recentre: u16,
 }
 
 impl EstimateArgs {
@@ -155,6 +162,7 @@ impl EstimateArgs {
                 .window_scales
                 .clone()
                 .unwrap_or_else(|| net.recommended_window_scales()),
+            recentre_passes: usize::from(self.recentre),
             ..base
         }
     }
