@@ -231,6 +231,10 @@ pub struct EstimateOptions {
     /// probable of the two poses is kept, without it the new one. Needs the
     /// object's mesh. Not in the paper.
     pub recentre_passes: usize,
+    /// The coarse segmentation's threshold (0–1) for the candidate
+    /// components; `None` (the default): the set's own `tau_coarse` (0.5 in
+    /// the paper's rule). Ignored with `known_boxes`.
+    pub coarse_threshold: Option<f32>,
 }
 
 impl Default for EstimateOptions {
@@ -246,6 +250,7 @@ impl Default for EstimateOptions {
             range_choice: RangeChoice::Classifier,
             window_scales: vec![1.0],
             recentre_passes: 0,
+            coarse_threshold: None,
         }
     }
 }
@@ -624,7 +629,12 @@ impl Bb8 {
                     ))
                 })
                 .collect(),
-            None => self.locate(image, wanted, opts.candidates, &mut shared)?,
+            None => {
+                let tau = opts
+                    .coarse_threshold
+                    .unwrap_or(self.meta.thresholds.tau_coarse);
+                self.locate(image, wanted, opts.candidates, tau, &mut shared)?
+            }
         };
         let groups = map_objects(&located, |&(i, loc)| {
             let mut t = shared;
@@ -673,6 +683,13 @@ impl Bb8 {
             )));
         }
         check_window_scales(&opts.window_scales)?;
+        if let Some(tau) = opts.coarse_threshold {
+            if !(0.0..=1.0).contains(&tau) {
+                return Err(Error::input(format!(
+                    "coarse threshold {tau} is outside 0 to 1"
+                )));
+            }
+        }
         self.wanted(opts)
     }
 
@@ -701,6 +718,7 @@ impl Bb8 {
         image: &ImageRgb8<'_>,
         wanted: &[usize],
         candidates: usize,
+        tau_coarse: f32,
         t: &mut StageTimings,
     ) -> Result<Vec<(usize, Located)>> {
         let [sw, sh] = self.meta.input.seg_input_wh;
@@ -717,7 +735,9 @@ impl Bb8 {
         let per_object = map_objects(wanted, |&i| {
             let t2 = Instant::now();
             let probs: Vec<f32> = coarse[i].iter().flatten().copied().collect();
-            let mut locs = self.locate_one(&x, i, &probs, grid, fine_grid, image, candidates)?;
+            let mut locs = self.locate_one(
+                &x, i, &probs, tau_coarse, grid, fine_grid, image, candidates,
+            )?;
             let fine_s = t2.elapsed().as_secs_f64() / locs.len().max(1) as f64;
             for l in &mut locs {
                 l.fine_s = fine_s;
@@ -728,7 +748,7 @@ impl Bb8 {
     }
 
     /// The locations of object `obj`: for each of the `candidates` largest
-    /// coarse components, the fine net on its region and the largest fine
+    /// coarse components (cells above `tau_coarse`), the fine net on its region and the largest fine
     /// component under it (the coarse component itself when the fine net
     /// rejects all of it).
     #[allow(clippy::too_many_arguments)]
@@ -737,6 +757,7 @@ impl Bb8 {
         x: &Tensor,
         obj: usize,
         coarse_probs: &[f32],
+        tau_coarse: f32,
         grid: GridSize,
         fine_grid: GridSize,
         image: &ImageRgb8<'_>,
@@ -745,7 +766,7 @@ impl Bb8 {
         let th = self.meta.thresholds;
         let n = coarse_probs.len();
         let mut mask = vec![false; n];
-        threshold(coarse_probs, grid, f64::from(th.tau_coarse), &mut mask)?;
+        threshold(coarse_probs, grid, f64::from(tau_coarse), &mut mask)?;
         // The coarse grid's labels; each fine stage labels its own grid.
         let mut labels = vec![0u32; n];
         let mut stack = vec![0u32; n];

@@ -587,3 +587,135 @@ fn window_scales_keep_the_most_probable_window() {
     let err = bb8().estimate(&img, &k(), &three).unwrap_err().to_string();
     assert!(err.contains("several window scales asked"), "{err}");
 }
+
+/// A re-centring pass poses the chosen candidate again about its pose's
+/// silhouette box: with the verifier the result is never less probable than
+/// the first pass (and is the first pass's pose when not more probable);
+/// without it the new pose replaces the old one. Zero passes is the default;
+/// too many passes and a set without the meshes are errors.
+#[test]
+fn recentring_keeps_the_more_probable_pose() {
+    use bb8_candle::bb8_core::box_depth::silhouette_box_px;
+    use bb8_candle::pipeline::MAX_RECENTRE_PASSES;
+    assert_eq!(EstimateOptions::default().recentre_passes, 0);
+    let rgb = image();
+    let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
+    let net = Bb8::from_file(&fixture("valid_verifier.safetensors")).unwrap();
+    let first = EstimateOptions {
+        candidates: 4,
+        ..Default::default()
+    };
+    let again = EstimateOptions {
+        recentre_passes: 1,
+        ..first.clone()
+    };
+    let (a, b) = (
+        net.estimate(&img, &k(), &first).unwrap(),
+        net.estimate(&img, &k(), &again).unwrap(),
+    );
+    assert_eq!(a.len(), b.len());
+    assert!(!a.is_empty(), "no estimate: the test would check nothing");
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(
+            (x.obj_id, x.candidate, x.box_px),
+            (y.obj_id, y.candidate, y.box_px)
+        );
+        let (px, py) = (x.verification.unwrap(), y.verification.unwrap());
+        assert!(py >= px, "{py} < {px}");
+        if py == px {
+            assert_eq!((x.pose, x.center_px), (y.pose, y.center_px));
+        } else {
+            let mesh = &net.meshes()[&x.obj_id];
+            let s = silhouette_box_px(mesh.positions_mm(), &x.pose, &k()).unwrap();
+            assert_eq!(y.center_px, s.center());
+        }
+        assert!(y.timings.corners_s > 0.0);
+    }
+    // Without a verifier: the new pose, centred on the old pose's silhouette.
+    let plain = bb8();
+    let boxes = EstimateOptions {
+        known_boxes: Some(known_box()),
+        ..Default::default()
+    };
+    let boxes_again = EstimateOptions {
+        recentre_passes: 1,
+        ..boxes.clone()
+    };
+    let (a, b) = (
+        plain.estimate(&img, &k(), &boxes).unwrap(),
+        plain.estimate(&img, &k(), &boxes_again).unwrap(),
+    );
+    assert_eq!(a.len(), 1, "the fixture's known box should give a pose");
+    let mesh = &plain.meshes()[&7];
+    let s = silhouette_box_px(mesh.positions_mm(), &a[0].pose, &k()).unwrap();
+    let y = &b[0];
+    assert_eq!(y.center_px, s.center());
+    assert_eq!(y.box_px, a[0].box_px);
+    assert_ne!(y.pose, a[0].pose);
+    let poses = |e: &[bb8_candle::Estimate]| e.iter().map(|e| e.pose).collect::<Vec<_>>();
+    assert_eq!(
+        poses(&plain.estimate(&img, &k(), &boxes_again).unwrap()),
+        poses(&b),
+        "re-centring is deterministic"
+    );
+    let too_many = EstimateOptions {
+        recentre_passes: MAX_RECENTRE_PASSES + 1,
+        ..boxes.clone()
+    };
+    let err = plain
+        .estimate(&img, &k(), &too_many)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("re-centring passes asked; at most"), "{err}");
+    let old = Bb8::from_file(&fixture("valid_v1_0_no_mesh.safetensors")).unwrap();
+    let err = old
+        .estimate(&img, &k(), &boxes_again)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("no mesh for object 7") && err.contains("re-centring"),
+        "{err}"
+    );
+}
+
+/// The coarse threshold: `None` is the set's own `tau_coarse`; another value
+/// changes the components the candidates come from; 1 keeps no cell (the threshold is strict), so nothing is found;
+/// values outside 0–1 are errors.
+#[test]
+fn the_coarse_threshold_overrides_the_sets() {
+    let net = Bb8::from_file(&fixture("valid_verifier.safetensors")).unwrap();
+    let rgb = image();
+    let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
+    assert_eq!(EstimateOptions::default().coarse_threshold, None);
+    let at = |tau: Option<f32>| EstimateOptions {
+        candidates: 4,
+        coarse_threshold: tau,
+        ..Default::default()
+    };
+    let key = |c: &bb8_candle::pipeline::CandidatePose| (c.rank, c.center_px, c.pose);
+    let poses = |tau| {
+        net.candidate_poses(&img, &k(), &at(tau))
+            .unwrap()
+            .iter()
+            .map(key)
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(poses(None), poses(Some(0.5)));
+    assert!(poses(Some(1.0)).is_empty());
+    assert!(net.estimate(&img, &k(), &at(Some(1.0))).unwrap().is_empty());
+    // Lower, components grow and merge: here the four at 0.5 become one.
+    let (low, high) = (poses(Some(0.2)), poses(Some(0.5)));
+    assert!(high.len() > 1 && low.len() == 1, "{low:?} {high:?}");
+    // 0: every cell (a sigmoid is never 0), one component.
+    assert!(poses(Some(0.0)).len() <= 1);
+    for bad in [-0.1, 1.5, f32::NAN] {
+        let err = net
+            .estimate(&img, &k(), &at(Some(bad)))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("coarse threshold") && err.contains("outside 0 to 1"),
+            "{err}"
+        );
+    }
+}

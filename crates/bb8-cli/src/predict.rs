@@ -138,6 +138,10 @@ pub struct EstimateArgs {
     #[arg(long, value_name = "N", default_value_t = 0,
           value_parser = clap::value_parser!(u16).range(0..=MAX_RECENTRE_PASSES as i64))]
     recentre: u16,
+    /// Threshold of the coarse segmentation's map for candidate components, in 0-1. Default: the
+    /// weights set's own (0.5, the paper's)
+    #[arg(long, value_name = "T")]
+    coarse_threshold: Option<f32>,
 }
 
 impl EstimateArgs {
@@ -163,6 +167,7 @@ impl EstimateArgs {
                 .clone()
                 .unwrap_or_else(|| net.recommended_window_scales()),
             recentre_passes: usize::from(self.recentre),
+            coarse_threshold: self.coarse_threshold,
             ..base
         }
     }

@@ -588,6 +588,11 @@ fn bad_inputs_are_one_line_errors() {
             [&no_refiners[..], &["--window-scales", "1,3", "--json", j]].concat(),
             "window scale 3 is outside 0.5 to 2",
         ),
+        ([&good[..], &["--recentre", "5"]].concat(), "--recentre"),
+        (
+            [&no_mesh[..], &["--recentre", "1", "--json", j]].concat(),
+            "re-centring projects",
+        ),
     ] {
         fails(&dir, &args, needle, &keep);
     }
