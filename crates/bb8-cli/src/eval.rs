@@ -23,7 +23,7 @@ use clap::Args;
 use crate::error::CliError;
 use crate::eval_report::{self, ObjectTimes, RunInfo, VSD_NOTE};
 use crate::fig6;
-use crate::overlay;
+use crate::overlay::{self, OverlayFormat};
 use crate::score::{self, ScoreArgs};
 
 /// Options of `bb8 eval`.
@@ -65,9 +65,12 @@ pub struct EvalArgs {
         requires = "overlay_dir"
     )]
     overlays: Vec<u32>,
-    /// Folder for the overlays (created if missing): `overlay_<scene>_<image>.png`
+    /// Folder for the overlays (created if missing): `overlay_<scene>_<image>.png` (or `.jpg`)
     #[arg(long, value_name = "DIR", requires = "overlays")]
     overlay_dir: Option<PathBuf>,
+    /// The overlays' file format (jpg: JPEG at quality 90, far smaller for a photo)
+    #[arg(long, value_enum, default_value_t = OverlayFormat::Png)]
+    overlay_format: OverlayFormat,
     /// Localise each target by its ground-truth visible box (scene_gt_info.json bbox_visib)
     /// instead of the segmentation nets, as the paper's Table 1 does: a diagnostic that
     /// separates pose-net errors from localisation errors, not a BOP result
@@ -107,6 +110,7 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<(), CliError> {
         &wanted_overlays,
         args.known_boxes,
         &args.estimate,
+        args.overlay_format,
     )?;
     let (estimates, times) = (run.estimates, run.times);
     bb8_data::write_results(&args.out, &estimates)?;
@@ -162,7 +166,7 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<(), CliError> {
         std::fs::create_dir_all(dir)
             .map_err(|e| CliError::io(dir, "creating the overlay folder", e))?;
         for ((scene_id, im_id), png) in &run.overlays {
-            let path = dir.join(overlay::file_name(*scene_id, *im_id));
+            let path = dir.join(overlay::file_name(*scene_id, *im_id, args.overlay_format));
             score::write_file_atomically(&path, png, "writing an overlay")?;
             text.push_str(&format!("overlay written to {}\n", path.display()));
         }
@@ -300,6 +304,7 @@ fn estimate_all(
     overlays: &BTreeSet<(u32, u32)>,
     known_boxes: bool,
     estimate: &crate::predict::EstimateArgs,
+    overlay_format: OverlayFormat,
 ) -> Result<RunOutput, CliError> {
     let overlay_objects = overlay::objects_of(net)?;
     let mut drawn = BTreeMap::new();
@@ -345,7 +350,10 @@ fn estimate_all(
                 .unwrap_or_default();
             let poses: Vec<_> = est.iter().map(|e| (e.obj_id, e.pose)).collect();
             overlay::draw(&mut canvas, &k, &gts, &poses, &overlay_objects)?;
-            drawn.insert((scene_id, im_id), overlay::encode_png(&canvas, &path)?);
+            drawn.insert(
+                (scene_id, im_id),
+                overlay::encode(&canvas, overlay_format, &path)?,
+            );
         }
         for e in est {
             times.entry(e.obj_id).or_default().add(&e.timings);

@@ -54,6 +54,11 @@ pub struct FitVerifierArgs {
     #[arg(long, value_name = "N", default_value_t = MAX_CANDIDATES as u16,
           value_parser = clap::value_parser!(u16).range(2..=MAX_CANDIDATES as i64))]
     candidates: u16,
+    /// The coarse segmentation's threshold (0-1) the candidates are found at; the written set
+    /// keeps it as its own (`tau_coarse`), so that run time finds the candidates the verifier was
+    /// fitted on. Default: the set's own
+    #[arg(long, value_name = "T", value_parser = crate::predict::parse_threshold)]
+    coarse_threshold: Option<f32>,
 }
 
 /// Whether a candidate centred at `center` localises the object of visible box `b`.
@@ -102,6 +107,7 @@ pub fn run(args: &FitVerifierArgs, out: &mut dyn Write) -> Result<(), CliError> 
         let opts = EstimateOptions {
             objects: Some(objs.clone()),
             candidates,
+            coarse_threshold: args.coarse_threshold,
             ..EstimateOptions::default()
         };
         let found: Vec<CandidatePose> = net
@@ -154,9 +160,12 @@ pub fn run(args: &FitVerifierArgs, out: &mut dyn Write) -> Result<(), CliError> 
         }
     }
     let positives = samples.iter().filter(|s| s.positive).count();
+    let threshold_arg = args
+        .coarse_threshold
+        .map_or_else(String::new, |t| format!(" --coarse-threshold {t}"));
     v.provenance = serde_json::json!({
         "command": format!(
-            "bb8 fit-verifier --dataset {} --split {} --weights {} --out {} --candidates {candidates}",
+            "bb8 fit-verifier --dataset {} --split {} --weights {} --out {} --candidates {candidates}{threshold_arg}",
             args.dataset.display(), args.split, args.weights.display(), args.out.display()
         ),
         "images": per_image.len(),
@@ -173,6 +182,9 @@ pub fn run(args: &FitVerifierArgs, out: &mut dyn Write) -> Result<(), CliError> 
     });
     let mut meta = net.meta().clone();
     meta.verifier = Some(v);
+    if let Some(t) = args.coarse_threshold {
+        meta.thresholds.tau_coarse = t;
+    }
     meta.version = FORMAT_VERSION.into();
     write_with_metadata(&src, &meta, &args.out)
         .map_err(|e| CliError::input(format!("{}: {e}", args.out.display())))?;

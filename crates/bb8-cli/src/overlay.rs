@@ -40,9 +40,58 @@ pub fn objects_of(net: &Bb8) -> Result<BTreeMap<u32, OverlayObject>, CliError> {
         .collect()
 }
 
+/// JPEG quality (1-100) of JPEG overlays: lines stay sharp enough to read,
+/// at about a fifth of a PNG's size for a photo.
+pub const JPEG_QUALITY: u8 = 90;
+
+/// The file format of overlay pictures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum OverlayFormat {
+    /// PNG: lossless.
+    #[default]
+    Png,
+    /// JPEG at [`JPEG_QUALITY`]: far smaller for a photo (what docs/ keeps).
+    Jpg,
+}
+
+impl OverlayFormat {
+    /// The file extension, without the dot.
+    pub fn extension(self) -> &'static str {
+        match self {
+            Self::Png => "png",
+            Self::Jpg => "jpg",
+        }
+    }
+
+    /// The format a file name asks for: JPEG for `.jpg` / `.jpeg` (any
+    /// case), PNG otherwise.
+    pub fn of_path(path: &Path) -> Self {
+        match path.extension().and_then(|e| e.to_str()) {
+            Some(e) if e.eq_ignore_ascii_case("jpg") || e.eq_ignore_ascii_case("jpeg") => Self::Jpg,
+            _ => Self::Png,
+        }
+    }
+
+    /// `img` encoded in this format.
+    pub fn encode(self, img: &RgbImage) -> Result<Vec<u8>, image::ImageError> {
+        let mut bytes = Vec::new();
+        match self {
+            Self::Png => img.write_to(
+                &mut std::io::Cursor::new(&mut bytes),
+                image::ImageFormat::Png,
+            )?,
+            Self::Jpg => {
+                image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, JPEG_QUALITY)
+                    .encode_image(img)?
+            }
+        }
+        Ok(bytes)
+    }
+}
+
 /// File name of the overlay of one image.
-pub fn file_name(scene_id: u32, im_id: u32) -> String {
-    format!("overlay_{scene_id:06}_{im_id:06}.png")
+pub fn file_name(scene_id: u32, im_id: u32, format: OverlayFormat) -> String {
+    format!("overlay_{scene_id:06}_{im_id:06}.{}", format.extension())
 }
 
 /// Draws on `img` the ground-truth instances of the objects in `objects`
@@ -68,12 +117,11 @@ pub fn draw(
     Ok(())
 }
 
-/// `img` as PNG bytes.
-pub fn encode_png(img: &RgbImage, what: &Path) -> Result<Vec<u8>, CliError> {
-    let mut png = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .map_err(|e| CliError::input(format!("{}: encoding the overlay: {e}", what.display())))?;
-    Ok(png)
+/// `img` in `format`; an error names `what` (the image drawn on).
+pub fn encode(img: &RgbImage, format: OverlayFormat, what: &Path) -> Result<Vec<u8>, CliError> {
+    format
+        .encode(img)
+        .map_err(|e| CliError::input(format!("{}: encoding the overlay: {e}", what.display())))
 }
 
 #[cfg(test)]
@@ -107,9 +155,42 @@ mod tests {
         draw(&mut img, &k, &gts, &[(1, est), (7, gt_pose)], &objects).unwrap();
         let n = |c| img.pixels().filter(|p| **p == c).count();
         assert!(n(GT_GREEN) > 100 && n(ESTIMATE_BLUE) > 100);
-        let png = encode_png(&img, Path::new("x.png")).unwrap();
+        let png = encode(&img, OverlayFormat::Png, Path::new("x.png")).unwrap();
         let back = image::load_from_memory(&png).unwrap().to_rgb8();
         assert_eq!(back, img);
-        assert_eq!(file_name(2, 61), "overlay_000002_000061.png");
+        assert_eq!(
+            file_name(2, 61, OverlayFormat::Png),
+            "overlay_000002_000061.png"
+        );
+        // JPEG: smaller, decodes to the same size, close to the drawing.
+        let jpg = encode(&img, OverlayFormat::Jpg, Path::new("x.png")).unwrap();
+        assert_eq!(&jpg[..3], &[0xFF, 0xD8, 0xFF]);
+        let back = image::load_from_memory(&jpg).unwrap().to_rgb8();
+        assert_eq!(back.dimensions(), img.dimensions());
+        let err: f64 = back
+            .as_raw()
+            .iter()
+            .zip(img.as_raw())
+            .map(|(a, b)| f64::from(a.abs_diff(*b)))
+            .sum::<f64>()
+            / img.as_raw().len() as f64;
+        assert!(err < 4.0, "mean error {err}");
+        assert_eq!(
+            file_name(2, 61, OverlayFormat::Jpg),
+            "overlay_000002_000061.jpg"
+        );
+    }
+
+    #[test]
+    fn the_format_follows_the_file_name() {
+        for (name, f) in [
+            ("a.jpg", OverlayFormat::Jpg),
+            ("dir/b.JPEG", OverlayFormat::Jpg),
+            ("c.png", OverlayFormat::Png),
+            ("d", OverlayFormat::Png),
+            ("e.jpg.png", OverlayFormat::Png),
+        ] {
+            assert_eq!(OverlayFormat::of_path(Path::new(name)), f, "{name}");
+        }
     }
 }

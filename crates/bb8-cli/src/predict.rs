@@ -15,13 +15,12 @@
 
 use std::collections::BTreeSet;
 use std::fs;
-use std::io::{Cursor, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use bb8_candle::json::{EstimateRecord, ImageRecord};
-use bb8_candle::pipeline::MAX_CANDIDATES;
-use bb8_candle::pipeline::MAX_RECENTRE_PASSES;
+use bb8_candle::pipeline::{MAX_CANDIDATES, MAX_RECENTRE_PASSES};
 use bb8_candle::refine::MAX_REFINE_ITERATIONS;
 use bb8_candle::{Bb8, Estimate, EstimateOptions, ImageRgb8};
 use bb8_core::{Bbox3, Intrinsics};
@@ -31,6 +30,7 @@ use image::RgbImage;
 
 use crate::box_depth::BoxDepthArg;
 use crate::error::CliError;
+use crate::overlay::OverlayFormat;
 use crate::range_choice::RangeChoiceArg;
 use crate::refine_kind::RefineKindArg;
 use crate::score::{parent_dir, write_file_atomically};
@@ -77,12 +77,16 @@ pub struct PredictArgs {
     /// Only these objects (BOP ids, comma-separated); default: every object of the weights
     #[arg(long, value_name = "IDS", value_delimiter = ',')]
     objects: Option<Vec<u32>>,
-    /// Overlay picture (PNG) of the one input image, estimates in blue
-    #[arg(long, value_name = "PNG", conflicts_with = "out_dir")]
+    /// Overlay picture of the one input image, estimates in blue: JPEG when the name ends in .jpg
+    /// or .jpeg, else PNG
+    #[arg(long, value_name = "FILE", conflicts_with = "out_dir")]
     out: Option<PathBuf>,
-    /// Folder for the overlay pictures, one PNG per image named after it (created when missing)
+    /// Folder for the overlay pictures, one per image named after it (created when missing)
     #[arg(long, value_name = "DIR")]
     out_dir: Option<PathBuf>,
+    /// The format of the --out-dir pictures (jpg: JPEG at quality 90, far smaller for a photo)
+    #[arg(long, value_enum, default_value_t = OverlayFormat::Png, requires = "out_dir")]
+    overlay_format: OverlayFormat,
     /// Write the poses as JSON; '-' for the standard output (then no summary is printed)
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -140,7 +144,7 @@ pub struct EstimateArgs {
     recentre: u16,
     /// Threshold of the coarse segmentation's map for candidate components, in 0-1. Default: the
     /// weights set's own (0.5, the paper's)
-    #[arg(long, value_name = "T")]
+    #[arg(long, value_name = "T", value_parser = parse_threshold)]
     coarse_threshold: Option<f32>,
 }
 
@@ -170,6 +174,15 @@ impl EstimateArgs {
             coarse_threshold: self.coarse_threshold,
             ..base
         }
+    }
+}
+
+/// Parses a segmentation threshold: a number in 0-1.
+pub fn parse_threshold(text: &str) -> Result<f32, String> {
+    match text.trim().parse::<f32>() {
+        Ok(t) if (0.0..=1.0).contains(&t) => Ok(t),
+        Ok(_) => Err(format!("`{text}` is outside 0 to 1")),
+        Err(_) => Err(format!("`{text}` is not a number in 0 to 1")),
     }
 }
 
@@ -317,7 +330,11 @@ fn overlay_paths(args: &PredictArgs, inputs: &[PathBuf]) -> Result<Vec<Option<Pa
             let mut v = Vec::with_capacity(inputs.len());
             for input in inputs {
                 let stem = input.file_stem().unwrap_or(input.as_os_str());
-                let name = format!("{}.png", stem.to_string_lossy());
+                let name = format!(
+                    "{}.{}",
+                    stem.to_string_lossy(),
+                    args.overlay_format.extension()
+                );
                 if !names.insert(name.clone()) {
                     return Err(CliError::input(format!(
                         "{}: two input images would write the overlay {name}; rename one",
@@ -398,7 +415,16 @@ fn predict_one(
         .map_err(|e| bad(e.to_string()))?;
     let estimate_ms = t0.elapsed().as_secs_f64() * MS_PER_S;
     let picture = match overlay {
-        Some(_) => Some(overlay_png(net, img, &args.camera, &estimates).map_err(bad)?),
+        Some(p) => Some(
+            overlay_picture(
+                net,
+                img,
+                &args.camera,
+                &estimates,
+                OverlayFormat::of_path(p),
+            )
+            .map_err(bad)?,
+        ),
         None => None,
     };
     let names = |id: u32| {
@@ -422,12 +448,14 @@ fn predict_one(
     Ok((record, picture))
 }
 
-/// The overlay picture: each estimate's box (or cylinder) in blue, as PNG bytes.
-fn overlay_png(
+/// The overlay picture: each estimate's box (or cylinder) in blue, encoded
+/// in `format`.
+fn overlay_picture(
     net: &Bb8,
     mut img: RgbImage,
     k: &Intrinsics,
     estimates: &[Estimate],
+    format: OverlayFormat,
 ) -> Result<Vec<u8>, String> {
     for e in estimates {
         let info = net
@@ -444,10 +472,9 @@ fn overlay_png(
         draw_pose(&mut img, k, &e.pose, &bbox, &symmetry, ESTIMATE_BLUE)
             .map_err(|err| format!("drawing object {}: {err}", e.obj_id))?;
     }
-    let mut bytes = Vec::new();
-    img.write_to(&mut Cursor::new(&mut bytes), image::ImageFormat::Png)
-        .map_err(|e| format!("encoding the overlay: {e}"))?;
-    Ok(bytes)
+    format
+        .encode(&img)
+        .map_err(|e| format!("encoding the overlay: {e}"))
 }
 
 /// The summary printed on stdout.

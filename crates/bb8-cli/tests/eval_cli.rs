@@ -161,6 +161,8 @@ fn eval_csv_scores_the_same_with_bb8_score_and_writes_report_plot_overlays() {
         "0,2",
         "--overlay-dir",
         s(&ov),
+        "--overlay-format",
+        "jpg",
     ]);
     let eval_out = String::from_utf8_lossy(&e.stdout).to_string();
     assert!(eval_out.contains("AR_VSD: not computed"), "{eval_out}");
@@ -230,7 +232,13 @@ fn eval_csv_scores_the_same_with_bb8_score_and_writes_report_plot_overlays() {
     let png = image::open(&plot).unwrap();
     assert_eq!((png.width(), png.height()), (1200, 520));
     for im in [0, 2] {
-        let o = image::open(ov.join(format!("overlay_000000_{im:06}.png"))).unwrap();
+        let bytes = std::fs::read(ov.join(format!("overlay_000000_{im:06}.jpg"))).unwrap();
+        assert_eq!(
+            &bytes[..3],
+            &[0xFF, 0xD8, 0xFF],
+            "--overlay-format jpg: a JPEG"
+        );
+        let o = image::load_from_memory(&bytes).unwrap();
         assert_eq!((o.width(), o.height()), (640, 480));
     }
     assert_eq!(std::fs::read_dir(&ov).unwrap().count(), 2);

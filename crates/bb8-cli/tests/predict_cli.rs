@@ -794,3 +794,53 @@ fn a_failure_after_some_images_leaves_no_output() {
     );
     assert_eq!(listing(&out), ["keep.txt"]);
 }
+
+/// JPEG overlays: `--out x.jpg` writes a JPEG (the name's extension decides),
+/// `--overlay-format jpg` names and encodes the `--out-dir` pictures so;
+/// the format without `--out-dir` is an error.
+#[test]
+fn overlays_may_be_jpeg() {
+    let dir = tmp("jpeg");
+    let (w, image) = (weights(), dev_image("000102.png"));
+    let jpg = dir.join("overlay.jpg");
+    let args = [
+        "predict",
+        "--weights",
+        &w,
+        "--image",
+        &image,
+        "--camera",
+        CAMERA,
+    ];
+    let o = bb8(&[&args[..], &["--out", s(&jpg)]].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let bytes = std::fs::read(&jpg).unwrap();
+    assert_eq!(&bytes[..3], &[0xFF, 0xD8, 0xFF], "not a JPEG");
+    let pic = image::load_from_memory(&bytes).unwrap().to_rgb8();
+    assert_eq!(pic.dimensions(), (640, 480));
+    let out = dir.join("d");
+    let o = bb8(&[
+        "predict",
+        "--weights",
+        &w,
+        "--images",
+        &dev_dir(),
+        "--camera",
+        CAMERA,
+        "--out-dir",
+        s(&out),
+        "--overlay-format",
+        "jpg",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(listing(&out), ["000102.jpg", "000438.jpg", "000770.jpg"]);
+    // The same picture as `--out x.jpg` gives.
+    assert_eq!(std::fs::read(out.join("000102.jpg")).unwrap(), bytes);
+    let o = bb8(&[&args[..], &["--overlay-format", "jpg"]].concat());
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--out-dir") && err.lines().count() == 1,
+        "{err}"
+    );
+}
