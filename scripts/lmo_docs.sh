@@ -14,9 +14,9 @@ bb8=${BB8:-target/release/bb8}
 mkdir -p docs/eval docs/predict
 "$bb8" eval --dataset "$lmo" --weights "$weights" --out docs/eval/results_lmo-dev.csv \
     --report docs/eval/report.json --plot docs/eval/fig6.png \
-    --overlays 3,102,438,770 --overlay-dir docs/eval/overlays | tee docs/eval/eval.txt
+    --overlays 3,102,438,770 --overlay-dir docs/eval/overlays --overlay-format jpg | tee docs/eval/eval.txt
 "$bb8" predict --weights "$weights" --images assets/lmo-dev/rgb --camera "$camera" \
-    --out-dir docs/predict --json docs/predict/poses.json
+    --out-dir docs/predict --overlay-format jpg --json docs/predict/poses.json
 # Diagnostics: the pose nets alone on the ground-truth visible boxes, and where the estimates of
 # both runs go wrong (window off the object, or depth too large: shrunk corner predictions).
 mkdir -p docs/eval/known_boxes
@@ -45,6 +45,6 @@ wb=$(mktemp -d)
   echo
   echo "## green x 0.92: bb8 eval --dataset COPY --weights $weights"
   "$bb8" eval --dataset "$wb/green-0.92" --weights "$weights" --out "$wb/green.csv" \
-      | sed -n '/^object /,/^mean over objects/p'
+      | sed -n '/^object  *targets/,/^mean over objects/p'
 } > docs/eval/white_balance.txt
 rm -rf "$wb"
