@@ -258,6 +258,15 @@ impl Default for EstimateOptions {
 /// Most re-centring passes ([`EstimateOptions::recentre_passes`]).
 pub const MAX_RECENTRE_PASSES: usize = 4;
 
+/// An error unless `n` (of `what`, e.g. "refinement iterations") is at most
+/// `max`.
+fn at_most(n: usize, max: usize, what: &str) -> Result<()> {
+    if n > max {
+        return Err(Error::input(format!("{n} {what} asked; at most {max}")));
+    }
+    Ok(())
+}
+
 /// The error for an option that needs the set's candidate verifier.
 fn no_verifier(asked: &str) -> Error {
     Error::input(format!(
@@ -466,23 +475,21 @@ impl Bb8 {
         opts: &EstimateOptions,
     ) -> Result<Vec<Estimate>> {
         let wanted = self.checked_request(image, k, opts)?;
-        if opts.refine_iterations > MAX_REFINE_ITERATIONS {
-            return Err(Error::input(format!(
-                "{} refinement iterations asked; at most {MAX_REFINE_ITERATIONS}",
-                opts.refine_iterations
-            )));
-        }
+        at_most(
+            opts.refine_iterations,
+            MAX_REFINE_ITERATIONS,
+            "refinement iterations",
+        )?;
         if opts.refine_iterations > 0 {
             for &i in &wanted {
                 self.refine_ctx(self.objects[i].info.obj_id, opts.refine_kind)?;
             }
         }
-        if opts.recentre_passes > MAX_RECENTRE_PASSES {
-            return Err(Error::input(format!(
-                "{} re-centring passes asked; at most {MAX_RECENTRE_PASSES}",
-                opts.recentre_passes
-            )));
-        }
+        at_most(
+            opts.recentre_passes,
+            MAX_RECENTRE_PASSES,
+            "re-centring passes",
+        )?;
         if opts.recentre_passes > 0 {
             for &i in &wanted {
                 self.mesh_of(self.objects[i].info.obj_id, "re-centring projects")?;
