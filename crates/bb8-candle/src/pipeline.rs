@@ -755,9 +755,9 @@ impl Bb8 {
     }
 
     /// The locations of object `obj`: for each of the `candidates` largest
-    /// coarse components (cells above `tau_coarse`), the fine net on its region and the largest fine
-    /// component under it (the coarse component itself when the fine net
-    /// rejects all of it).
+    /// coarse components (cells above `tau_coarse`), the fine net on its
+    /// region and the largest fine component under it (the coarse component
+    /// itself when the fine net rejects all of it).
     #[allow(clippy::too_many_arguments)]
     fn locate_one(
         &self,
