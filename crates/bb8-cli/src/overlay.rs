@@ -41,7 +41,8 @@ pub fn objects_of(net: &Bb8) -> Result<BTreeMap<u32, OverlayObject>, CliError> {
 }
 
 /// JPEG quality (1-100) of JPEG overlays: lines stay sharp enough to read,
-/// at about a fifth of a PNG's size for a photo.
+/// at about a quarter of a PNG's size for a photo (LM-O frames: 115-160 KB
+/// against 480-560 KB).
 pub const JPEG_QUALITY: u8 = 90;
 
 /// The file format of overlay pictures.

@@ -143,7 +143,7 @@ pub struct EstimateArgs {
           value_parser = clap::value_parser!(u16).range(0..=MAX_RECENTRE_PASSES as i64))]
     recentre: u16,
     /// Threshold of the coarse segmentation's map for candidate components, in 0-1. Default: the
-    /// weights set's own (0.5, the paper's)
+    /// weights set's own (its tau_coarse: 0.3 for the shipped LM-O set, 0.5 in the paper's rule)
     #[arg(long, value_name = "T", value_parser = parse_threshold)]
     coarse_threshold: Option<f32>,
 }
