@@ -303,13 +303,16 @@ fn main() {
         &with("bb8.objects", &serde_json::to_string(&objs).expect("json")),
     );
 
-    // A candidate verifier (made-up coefficients), and one over features
-    // this build does not compute.
-    let verifier = bb8_candle::verify::Verifier::new(
-        [4.0, -1.0, 6.0, 0.0, 1.0, 0.0, 0.0],
+    // A candidate verifier (made-up coefficients) over the seven features
+    // of the files before `edge_support` (which still load), and one over
+    // features this build does not compute.
+    let mut verifier = bb8_candle::verify::Verifier::new(
+        [4.0, -1.0, 6.0, 0.0, 1.0, 0.0, 0.0, 0.0],
         -4.0,
         serde_json::json!({"data": "made up for the fixture"}),
     );
+    verifier.features.truncate(7);
+    verifier.weights.truncate(7);
     let verifier_json = |v: &bb8_candle::verify::Verifier| serde_json::to_string(v).expect("json");
     write_weights(
         &dir.join("valid_verifier.safetensors"),

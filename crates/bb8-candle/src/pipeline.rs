@@ -40,7 +40,9 @@ use crate::refine::{
     RefineCtx, RefineKind, RefineTiming, Refined, RenderScratch, MAX_REFINE_ITERATIONS,
 };
 use crate::verify::{render_features, AgreementScratch, CandidateFeatures};
-use crate::weights::{NetConfig, NetRole, ObjectInfo, WeightsFile, WeightsMeta};
+use crate::weights::{
+    split_thresholds, NetConfig, NetRole, ObjectInfo, WeightsFile, WeightsMeta, MAX_SPLIT_LEVELS,
+};
 use crate::{Error, Result};
 
 /// Fine-net context around the active coarse cells [px at 512×384]: one
@@ -235,6 +237,15 @@ pub struct EstimateOptions {
     /// components; `None` (the default): the set's own `tau_coarse` (0.5 in
     /// the paper's rule). Ignored with `known_boxes`.
     pub coarse_threshold: Option<f32>,
+    /// Split levels of the coarse map (0 to
+    /// [`crate::weights::MAX_SPLIT_LEVELS`]); `None` (the default): the
+    /// set's own [`crate::weights::Thresholds::split_levels`]. With `n`,
+    /// each object's candidates are the `candidates` largest components at
+    /// the coarse threshold and at each of `n` higher thresholds
+    /// ([`crate::weights::split_thresholds`]), a component whose centroid
+    /// lies within [`SAME_CANDIDATE_CELLS`] of an earlier one's passed over.
+    /// Ignored with `known_boxes`. Not in the paper.
+    pub split_levels: Option<u32>,
 }
 
 impl Default for EstimateOptions {
@@ -251,6 +262,7 @@ impl Default for EstimateOptions {
             window_scales: vec![1.0],
             recentre_passes: 0,
             coarse_threshold: None,
+            split_levels: None,
         }
     }
 }
@@ -308,6 +320,22 @@ fn check_window_scales(scales: &[f64]) -> Result<()> {
 
 /// Most candidate locations per object ([`EstimateOptions::candidates`]).
 pub const MAX_CANDIDATES: usize = 8;
+
+/// A coarse component whose centroid lies within this many coarse cells of
+/// a candidate's found at a lower threshold is that candidate again
+/// ([`EstimateOptions::split_levels`]).
+pub const SAME_CANDIDATE_CELLS: f64 = 1.0;
+
+/// Where the coarse segmentation's candidates are taken.
+#[derive(Debug, Clone, Copy)]
+struct Candidates {
+    /// The largest components taken at each threshold.
+    per_level: usize,
+    /// The lowest threshold.
+    tau_coarse: f32,
+    /// Higher thresholds ([`crate::weights::split_thresholds`]).
+    split_levels: u32,
+}
 
 /// Candidate locations per object that [`Bb8::recommended_candidates`]
 /// gives a set with a verifier: on held-out synthetic frames of the LM-O
@@ -640,7 +668,15 @@ impl Bb8 {
                 let tau = opts
                     .coarse_threshold
                     .unwrap_or(self.meta.thresholds.tau_coarse);
-                self.locate(image, wanted, opts.candidates, tau, &mut shared)?
+                let levels = opts
+                    .split_levels
+                    .unwrap_or(self.meta.thresholds.split_levels);
+                let per_level = Candidates {
+                    per_level: opts.candidates,
+                    tau_coarse: tau,
+                    split_levels: levels,
+                };
+                self.locate(image, wanted, per_level, &mut shared)?
             }
         };
         let groups = map_objects(&located, |&(i, loc)| {
@@ -697,6 +733,9 @@ impl Bb8 {
                 )));
             }
         }
+        if let Some(n) = opts.split_levels {
+            at_most(n as usize, MAX_SPLIT_LEVELS as usize, "split levels")?;
+        }
         self.wanted(opts)
     }
 
@@ -718,14 +757,14 @@ impl Bb8 {
     }
 
     /// Coarse-to-fine segmentation of every wanted object (paper §3.1): up
-    /// to `candidates` locations per object, the largest coarse component
-    /// first, each with its share of the object's fine-stage time.
+    /// to `candidates.per_level` locations per object and threshold, the
+    /// largest coarse component first, each with its share of the object's
+    /// fine-stage time.
     fn locate(
         &self,
         image: &ImageRgb8<'_>,
         wanted: &[usize],
-        candidates: usize,
-        tau_coarse: f32,
+        candidates: Candidates,
         t: &mut StageTimings,
     ) -> Result<Vec<(usize, Located)>> {
         let [sw, sh] = self.meta.input.seg_input_wh;
@@ -742,9 +781,7 @@ impl Bb8 {
         let per_object = map_objects(wanted, |&i| {
             let t2 = Instant::now();
             let probs: Vec<f32> = coarse[i].iter().flatten().copied().collect();
-            let mut locs = self.locate_one(
-                &x, i, &probs, tau_coarse, grid, fine_grid, image, candidates,
-            )?;
+            let mut locs = self.locate_one(&x, i, &probs, grid, fine_grid, image, candidates)?;
             let fine_s = t2.elapsed().as_secs_f64() / locs.len().max(1) as f64;
             for l in &mut locs {
                 l.fine_s = fine_s;
@@ -754,53 +791,64 @@ impl Bb8 {
         Ok(per_object.into_iter().flatten().collect())
     }
 
-    /// The locations of object `obj`: for each of the `candidates` largest
-    /// coarse components (cells above `tau_coarse`), the fine net on its
-    /// region and the largest fine component under it (the coarse component
-    /// itself when the fine net rejects all of it).
+    /// The locations of object `obj`: at each of the thresholds of
+    /// `candidates` (the coarse threshold, then the split levels), for each
+    /// of the `per_level` largest coarse components not already found at a
+    /// lower one, the fine net on its region and the largest fine component
+    /// under it (the coarse component itself when the fine net rejects all
+    /// of it).
     #[allow(clippy::too_many_arguments)]
     fn locate_one(
         &self,
         x: &Tensor,
         obj: usize,
         coarse_probs: &[f32],
-        tau_coarse: f32,
         grid: GridSize,
         fine_grid: GridSize,
         image: &ImageRgb8<'_>,
-        candidates: usize,
+        candidates: Candidates,
     ) -> Result<Vec<Located>> {
         let th = self.meta.thresholds;
         let n = coarse_probs.len();
         let mut mask = vec![false; n];
-        threshold(coarse_probs, grid, f64::from(tau_coarse), &mut mask)?;
         // The coarse grid's labels; each fine stage labels its own grid.
         let mut labels = vec![0u32; n];
         let mut stack = vec![0u32; n];
         let mut ranked = [None; MAX_CANDIDATES];
-        let ranked = &mut ranked[..candidates.min(MAX_CANDIDATES)];
-        let found = largest_components(
-            &mask,
-            grid,
-            Connectivity::Eight,
-            &mut labels,
-            &mut stack,
-            ranked,
-        )?;
-        let mut out = Vec::with_capacity(found);
-        for (rank, c) in ranked[..found].iter().flatten().enumerate() {
-            if (c.cell_count as u32) < th.min_coarse_cells {
-                break;
-            }
-            out.push(self.refine_location(
-                x,
-                obj,
-                (c, &labels, coarse_probs),
+        let ranked = &mut ranked[..candidates.per_level.min(MAX_CANDIDATES)];
+        let mut out = Vec::with_capacity(ranked.len());
+        let mut centroids_cells: Vec<Point2<f64>> = Vec::with_capacity(ranked.len());
+        for tau in split_thresholds(candidates.tau_coarse, candidates.split_levels) {
+            threshold(coarse_probs, grid, f64::from(tau), &mut mask)?;
+            let found = largest_components(
+                &mask,
                 grid,
-                fine_grid,
-                image,
-                rank,
-            )?);
+                Connectivity::Eight,
+                &mut labels,
+                &mut stack,
+                ranked,
+            )?;
+            for (rank, c) in ranked[..found].iter().flatten().enumerate() {
+                if (c.cell_count as u32) < th.min_coarse_cells {
+                    break;
+                }
+                let seen = centroids_cells
+                    .iter()
+                    .any(|p| (p - c.centroid_cells).norm() <= SAME_CANDIDATE_CELLS);
+                if seen {
+                    continue;
+                }
+                centroids_cells.push(c.centroid_cells);
+                out.push(self.refine_location(
+                    x,
+                    obj,
+                    (c, &labels, coarse_probs),
+                    grid,
+                    fine_grid,
+                    image,
+                    rank,
+                )?);
+            }
         }
         Ok(out)
     }
@@ -1164,6 +1212,7 @@ impl Bb8 {
             // A pose with a vertex behind the camera has no silhouette box.
             box_iou: silhouette_box_px(mesh.positions_mm(), &pose.pose, k)
                 .map_or(0.0, |b| b.iou(&s.p.loc.soft_box_px)),
+            edge_support: r.edge_support.map_or(0.0, f64::from),
         })
     }
 

@@ -10,8 +10,9 @@
 //! ([`CandidateFeatures`]): how confident the segmentation was, how large its
 //! component ranked, how much of the window the rendered pose covers, how
 //! well the rendering's colours and shading correlate with the window's
-//! pixels, how well one rigid box explains the predicted corners, and how
-//! well the box of the pose's silhouette matches the located box. A
+//! pixels, how well one rigid box explains the predicted corners, how
+//! well the box of the pose's silhouette matches the located box, and how
+//! strongly the window's edges follow the silhouette's outline. A
 //! logistic model over them ([`Verifier`], fitted on synthetic frames by
 //! `bb8 fit-verifier` and stored in the weights file) gives the probability
 //! that the candidate is the object, and the most probable candidate is kept.
@@ -28,8 +29,12 @@ use crate::{Error, Result};
 /// nothing.
 pub const MIN_AGREEMENT_PIXELS: usize = 16;
 
+/// Fewest outline pixels over which [`RenderAgreement::edge_support`] is
+/// computed.
+pub const MIN_OUTLINE_PIXELS: usize = 16;
+
 /// Number of [`CandidateFeatures`] values.
-pub const FEATURE_COUNT: usize = 7;
+pub const FEATURE_COUNT: usize = 8;
 
 /// Names of the features in [`CandidateFeatures::to_array`] order, as the
 /// weights file's `bb8.verifier` lists them.
@@ -41,11 +46,13 @@ pub const FEATURE_NAMES: [&str; FEATURE_COUNT] = [
     "gray_agreement",
     "reprojection_rmse_win_px",
     "box_iou",
+    "edge_support",
 ];
 
 /// Features of a verifier written before `box_iou` (files up to session 15):
 /// the first six of [`FEATURE_NAMES`]. Such a verifier still loads and
-/// scores over them.
+/// scores over them, as one written before `edge_support` (up to session 23)
+/// does over the first seven.
 pub const OLDEST_FEATURE_COUNT: usize = 6;
 
 /// What the verifier knows of one candidate.
@@ -69,6 +76,10 @@ pub struct CandidateFeatures {
     /// (the mesh's vertices projected) and the located box: whether the
     /// pose has the size and place the segmentation found.
     pub box_iou: f64,
+    /// [`RenderAgreement::edge_support`] (0 when too little outline is
+    /// rendered): about 0.6 for an outline laid at random over the window's
+    /// edges, higher when the window has an edge along it.
+    pub edge_support: f64,
 }
 
 impl CandidateFeatures {
@@ -82,6 +93,7 @@ impl CandidateFeatures {
             self.gray_agreement,
             self.reprojection_rmse_win_px,
             self.box_iou,
+            self.edge_support,
         ]
     }
 }
@@ -173,6 +185,14 @@ pub struct RenderAgreement {
     pub color: Option<f32>,
     /// The same on grey levels (the mean of the channels).
     pub gray: Option<f32>,
+    /// How strongly the window's grey levels change across the outline of
+    /// the rendered silhouette: the mean, over the outline pixels (where
+    /// the silhouette mask's Sobel gradient is not zero, inside the window's
+    /// one-pixel border), of the window's Sobel gradient projected on the
+    /// outline's normal, over 1 plus the mean gradient magnitude of the
+    /// whole window (both in grey levels per pixel). `None` with fewer than
+    /// [`MIN_OUTLINE_PIXELS`] outline pixels.
+    pub edge_support: Option<f32>,
 }
 
 /// Renders `mesh` at `pose` in colour through the window intrinsics `k_win`
@@ -228,11 +248,55 @@ pub fn render_features(
         covered().map(|(i, _)| (gray(&sc.rgb, i), gray(window_rgb, i))),
         MIN_AGREEMENT_PIXELS,
     );
+    let edge_support = edge_support(&sc.mask, window_rgb, size_px);
     Ok(RenderAgreement {
         covered_px: covered().count(),
         color,
         gray,
+        edge_support,
     })
+}
+
+/// Sobel gradient (x, y) at interior pixel `(u, v)` of a `size × size`
+/// image read through `at`, divided by 8 (units of the values per pixel).
+fn sobel(at: impl Fn(usize, usize) -> f32, u: usize, v: usize) -> (f32, f32) {
+    let gx = (at(u + 1, v - 1) + 2.0 * at(u + 1, v) + at(u + 1, v + 1))
+        - (at(u - 1, v - 1) + 2.0 * at(u - 1, v) + at(u - 1, v + 1));
+    let gy = (at(u - 1, v + 1) + 2.0 * at(u, v + 1) + at(u + 1, v + 1))
+        - (at(u - 1, v - 1) + 2.0 * at(u, v - 1) + at(u + 1, v - 1));
+    (gx / 8.0, gy / 8.0)
+}
+
+/// [`RenderAgreement::edge_support`] of the silhouette `mask` (non-zero:
+/// covered) over the `size_px × size_px` RGB8 window `window_rgb`.
+fn edge_support(mask: &[u8], window_rgb: &[u8], size_px: usize) -> Option<f32> {
+    if size_px < 3 {
+        return None;
+    }
+    let gray = |u: usize, v: usize| {
+        let i = 3 * (v * size_px + u);
+        (f32::from(window_rgb[i]) + f32::from(window_rgb[i + 1]) + f32::from(window_rgb[i + 2]))
+            / 3.0
+    };
+    let inside = |u: usize, v: usize| f32::from(u8::from(mask[v * size_px + u] > 0));
+    let (mut all, mut along, mut outline) = (0.0f64, 0.0f64, 0usize);
+    for v in 1..size_px - 1 {
+        for u in 1..size_px - 1 {
+            let (gx, gy) = sobel(gray, u, v);
+            all += f64::from(gx.hypot(gy));
+            let (mx, my) = sobel(inside, u, v);
+            let m = mx.hypot(my);
+            if m > 0.0 {
+                along += f64::from((gx * mx + gy * my).abs() / m);
+                outline += 1;
+            }
+        }
+    }
+    if outline < MIN_OUTLINE_PIXELS {
+        return None;
+    }
+    let mean_all = all / ((size_px - 2) * (size_px - 2)) as f64;
+    Some((along / outline as f64 / (1.0 + mean_all)) as f32)
 }
 
 /// Pearson correlation of the pairs `(x, y)`; `None` for fewer than
@@ -282,10 +346,55 @@ mod tests {
         assert!(pearson(grid.iter().copied(), 10).unwrap().abs() < 1e-6);
     }
 
+    /// A `size × size` window, grey 40 with a 200 square at `[lo, hi)` in
+    /// both axes, and a mask of the square `[mlo, mhi)`.
+    fn square(
+        size: usize,
+        (lo, hi): (usize, usize),
+        (mlo, mhi): (usize, usize),
+    ) -> (Vec<u8>, Vec<u8>) {
+        let inside =
+            |u: usize, v: usize, a: usize, b: usize| (a..b).contains(&u) && (a..b).contains(&v);
+        let mut rgb = vec![0u8; 3 * size * size];
+        let mut mask = vec![0u8; size * size];
+        for v in 0..size {
+            for u in 0..size {
+                let g = if inside(u, v, lo, hi) { 200 } else { 40 };
+                rgb[3 * (v * size + u)..3 * (v * size + u) + 3].fill(g);
+                mask[v * size + u] = u8::from(inside(u, v, mlo, mhi));
+            }
+        }
+        (rgb, mask)
+    }
+
+    #[test]
+    fn edge_support_is_high_on_the_outline_and_low_off_it() {
+        let (rgb, mask) = square(64, (16, 48), (16, 48));
+        let on = edge_support(&mask, &rgb, 64).unwrap();
+        // The outline straddles a 160-level step; the window's mean gradient
+        // is far smaller, as only the square's rim has any.
+        assert!(on > 10.0, "{on}");
+        let (_, off_mask) = square(64, (16, 48), (4, 12));
+        let off = edge_support(&off_mask, &rgb, 64).unwrap();
+        assert!(off < 0.1 * on, "{off} {on}");
+        // A flat window: no edge anywhere.
+        let flat = vec![90u8; 3 * 64 * 64];
+        assert_eq!(edge_support(&mask, &flat, 64), Some(0.0));
+        // Too little outline (one pixel's is the 3x3 around it) or window.
+        let (_, tiny) = square(64, (16, 48), (30, 31));
+        assert_eq!(edge_support(&tiny, &rgb, 64), None);
+        assert_eq!(edge_support(&[1; 4], &[0; 12], 2), None);
+        // Half the contrast: a ratio, so about the same (the 1 added to the
+        // window's mean gradient makes it a little lower).
+        let bright: Vec<u8> = rgb.iter().map(|&x| x / 2 + 100).collect();
+        let half = edge_support(&mask, &bright, 64).unwrap();
+        assert!(half > 10.0 && half < on, "{half} {on}");
+    }
+
     #[test]
     fn verifier_checks_its_features_and_scores_monotonically() {
         let v = Verifier::new(
-            [2.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            [2.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
             -1.0,
             serde_json::Value::Null,
         );
@@ -321,6 +430,16 @@ mod tests {
         let mut iou = v.clone();
         iou.weights[6] = 1.0;
         assert!(iou.probability(&g) > iou.probability(&f(0.9, 0.0)));
+        // One from before `edge_support` holds the first seven.
+        let mut seven = v.clone();
+        seven.features.truncate(FEATURE_COUNT - 1);
+        seven.weights.truncate(FEATURE_COUNT - 1);
+        seven.validate().unwrap();
+        let e = CandidateFeatures {
+            edge_support: 3.0,
+            ..g
+        };
+        assert_eq!(seven.probability(&e), seven.probability(&g));
         let mut five = old.clone();
         five.features.pop();
         five.weights.pop();

@@ -17,7 +17,7 @@ use crate::nets::{SegNet, SegNetConfig, WindowNet, WindowNetConfig, WindowNetKin
 use crate::{Error, Result};
 
 /// The format version this crate writes.
-pub const FORMAT_VERSION: &str = "1.2";
+pub const FORMAT_VERSION: &str = "1.3";
 /// The major version this crate reads; other majors are rejected.
 pub const FORMAT_MAJOR: u32 = 1;
 /// Largest weights file accepted \[bytes\]; shipped sets are a few MB.
@@ -216,6 +216,31 @@ pub struct Thresholds {
     pub tau_fine: f32,
     /// Fewest coarse cells of the largest component for the object to count as visible.
     pub min_coarse_cells: u32,
+    /// Split levels of the coarse map (0 to [`MAX_SPLIT_LEVELS`]; 0, the
+    /// default and the paper: none): candidates are also taken from the
+    /// components above this many higher thresholds, evenly spaced between
+    /// `tau_coarse` and 1 ([`split_thresholds`]), so that an object whose
+    /// component merged with a neighbouring false detection at `tau_coarse`
+    /// still gets a candidate of its own. Not in the paper; absent from
+    /// files written before session 24 (read as 0), and left out of the
+    /// files written with 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub split_levels: u32,
+}
+
+/// Whether `n` is 0 (a field left out of the metadata when it is).
+fn is_zero(n: &u32) -> bool {
+    *n == 0
+}
+
+/// Most split levels ([`Thresholds::split_levels`]).
+pub const MAX_SPLIT_LEVELS: u32 = 4;
+
+/// The coarse thresholds candidates are taken at: `tau_coarse` first, then
+/// `levels` more, `tau_coarse + (1 − tau_coarse)·k / (levels + 1)` for
+/// `k = 1..=levels` (with 0.3 and 2 levels: 0.3, 0.533, 0.767).
+pub fn split_thresholds(tau_coarse: f32, levels: u32) -> impl Iterator<Item = f32> {
+    (0..=levels).map(move |k| tau_coarse + (1.0 - tau_coarse) * k as f32 / (levels + 1) as f32)
 }
 
 impl Default for Thresholds {
@@ -224,6 +249,7 @@ impl Default for Thresholds {
             tau_coarse: 0.5,
             tau_fine: 0.5,
             min_coarse_cells: 1,
+            split_levels: 0,
         }
     }
 }
@@ -427,6 +453,15 @@ impl WeightsMeta {
             return Err(Error::metadata(
                 keys::THRESHOLDS,
                 "thresholds must lie in [0, 1]",
+            ));
+        }
+        if t.split_levels > MAX_SPLIT_LEVELS {
+            return Err(Error::metadata(
+                keys::THRESHOLDS,
+                format!(
+                    "split_levels {} is more than {MAX_SPLIT_LEVELS}",
+                    t.split_levels
+                ),
             ));
         }
         for (key, cfg) in &self.nets {

@@ -719,3 +719,45 @@ fn the_coarse_threshold_overrides_the_sets() {
         );
     }
 }
+
+/// Split levels: `None` is the set's own (0, none); at 0 every cell is on
+/// (at most one component), and one split level (0.5) adds the fixture's
+/// components at 0.5 (ranked within their level) after it; one of them may
+/// be passed over as that one again; more than the most is an error.
+#[test]
+fn split_levels_add_the_components_a_higher_threshold_separates() {
+    let net = Bb8::from_file(&fixture("valid_verifier.safetensors")).unwrap();
+    assert_eq!(net.meta().thresholds.split_levels, 0);
+    let rgb = image();
+    let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
+    assert_eq!(EstimateOptions::default().split_levels, None);
+    let at = |tau: f32, levels: Option<u32>| EstimateOptions {
+        candidates: 4,
+        coarse_threshold: Some(tau),
+        split_levels: levels,
+        ..Default::default()
+    };
+    let key = |c: &bb8_candle::pipeline::CandidatePose| (c.rank, c.center_px, c.pose);
+    let poses = |opts: &EstimateOptions| {
+        net.candidate_poses(&img, &k(), opts)
+            .unwrap()
+            .iter()
+            .map(key)
+            .collect::<Vec<_>>()
+    };
+    let merged = poses(&at(0.0, None));
+    assert_eq!(merged, poses(&at(0.0, Some(0))));
+    assert!(merged.len() <= 1);
+    let split = poses(&at(0.5, Some(0)));
+    assert!(split.len() > 1, "{split:?}");
+    let both = poses(&at(0.0, Some(1)));
+    let m = merged.len();
+    assert_eq!(both[..m], merged[..]);
+    assert!(both[m..].iter().all(|c| split.contains(c)), "{both:?}");
+    assert!(both.len() - m + 1 >= split.len(), "{both:?} {split:?}");
+    let err = net
+        .estimate(&img, &k(), &at(0.2, Some(5)))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("5 split levels asked; at most 4"), "{err}");
+}

@@ -26,7 +26,8 @@ fn valid_files_load_in_f32_and_f16() {
     let b = load("valid_f16.safetensors").unwrap();
     assert_eq!(a.meta, b.meta);
     assert_eq!(a.meta.objects[0].obj_id, 7);
-    assert_eq!(a.meta.version, bb8_candle::weights::FORMAT_VERSION);
+    // A 1.2 file (the fixtures predate 1.3's optional keys) loads in this 1.3 build.
+    assert_eq!(a.meta.version, "1.2");
     // Meshes are stored at full precision whatever the nets' dtype.
     assert_eq!(a.meshes(), b.meshes());
     let m = &a.meshes()[&7];
@@ -265,4 +266,29 @@ fn nets_of(a: &WeightsFile) -> std::collections::BTreeMap<String, VarMap> {
         nets.insert(key.clone(), vm);
     }
     nets
+}
+
+/// `split_levels`: absent from files written before it (read as 0), more
+/// than [`MAX_SPLIT_LEVELS`] refused by the metadata check, and the
+/// thresholds it stands for evenly spaced between `tau_coarse` and 1.
+#[test]
+fn split_levels_default_to_none_and_are_checked() {
+    use bb8_candle::weights::{split_thresholds, MAX_SPLIT_LEVELS};
+    let a = load("valid.safetensors").unwrap();
+    assert_eq!(a.meta.thresholds.split_levels, 0);
+    let mut meta = a.meta.clone();
+    meta.thresholds.split_levels = MAX_SPLIT_LEVELS;
+    meta.validate().unwrap();
+    meta.thresholds.split_levels = MAX_SPLIT_LEVELS + 1;
+    let err = meta.validate().unwrap_err().to_string();
+    assert!(
+        err.contains("bb8.thresholds") && err.contains("split_levels 5"),
+        "{err}"
+    );
+    let t: Vec<f32> = split_thresholds(0.3, 2).collect();
+    assert_eq!(t.len(), 3);
+    for (got, want) in t.iter().zip([0.3, 0.3 + 0.7 / 3.0, 0.3 + 1.4 / 3.0]) {
+        assert!((got - want).abs() < 1e-6, "{t:?}");
+    }
+    assert_eq!(split_thresholds(0.5, 0).collect::<Vec<_>>(), [0.5]);
 }

@@ -18,7 +18,7 @@ use std::path::PathBuf;
 
 use bb8_candle::pipeline::{CandidatePose, MAX_CANDIDATES};
 use bb8_candle::verify::{Verifier, FEATURE_NAMES};
-use bb8_candle::weights::{write_with_metadata, FORMAT_VERSION};
+use bb8_candle::weights::{write_with_metadata, FORMAT_VERSION, MAX_SPLIT_LEVELS};
 use bb8_candle::{Bb8, EstimateOptions, ImageRgb8};
 use bb8_core::Box2;
 use bb8_data::BopDataset;
@@ -59,6 +59,12 @@ pub struct FitVerifierArgs {
     /// fitted on. Default: the set's own
     #[arg(long, value_name = "T", value_parser = crate::predict::parse_threshold)]
     coarse_threshold: Option<f32>,
+    /// Split levels of the coarse map (0 to 4) the candidates are found with (`bb8 eval
+    /// --split-levels`); the written set keeps the number as its own (`split_levels`). Default: the
+    /// set's own
+    #[arg(long, value_name = "N",
+          value_parser = clap::value_parser!(u32).range(0..=i64::from(MAX_SPLIT_LEVELS)))]
+    split_levels: Option<u32>,
 }
 
 /// Whether a candidate centred at `center` localises the object of visible box `b`.
@@ -108,6 +114,7 @@ pub fn run(args: &FitVerifierArgs, out: &mut dyn Write) -> Result<(), CliError> 
             objects: Some(objs.clone()),
             candidates,
             coarse_threshold: args.coarse_threshold,
+            split_levels: args.split_levels,
             ..EstimateOptions::default()
         };
         let found: Vec<CandidatePose> = net
@@ -163,9 +170,12 @@ pub fn run(args: &FitVerifierArgs, out: &mut dyn Write) -> Result<(), CliError> 
     let threshold_arg = args
         .coarse_threshold
         .map_or_else(String::new, |t| format!(" --coarse-threshold {t}"));
+    let levels_arg = args
+        .split_levels
+        .map_or_else(String::new, |n| format!(" --split-levels {n}"));
     v.provenance = serde_json::json!({
         "command": format!(
-            "bb8 fit-verifier --dataset {} --split {} --weights {} --out {} --candidates {candidates}{threshold_arg}",
+            "bb8 fit-verifier --dataset {} --split {} --weights {} --out {} --candidates {candidates}{threshold_arg}{levels_arg}",
             args.dataset.display(), args.split, args.weights.display(), args.out.display()
         ),
         "images": per_image.len(),
@@ -184,6 +194,9 @@ pub fn run(args: &FitVerifierArgs, out: &mut dyn Write) -> Result<(), CliError> 
     meta.verifier = Some(v);
     if let Some(t) = args.coarse_threshold {
         meta.thresholds.tau_coarse = t;
+    }
+    if let Some(n) = args.split_levels {
+        meta.thresholds.split_levels = n;
     }
     meta.version = FORMAT_VERSION.into();
     write_with_metadata(&src, &meta, &args.out)

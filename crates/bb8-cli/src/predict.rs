@@ -22,6 +22,7 @@ use std::time::Instant;
 use bb8_candle::json::{EstimateRecord, ImageRecord};
 use bb8_candle::pipeline::{MAX_CANDIDATES, MAX_RECENTRE_PASSES};
 use bb8_candle::refine::MAX_REFINE_ITERATIONS;
+use bb8_candle::weights::MAX_SPLIT_LEVELS;
 use bb8_candle::{Bb8, Estimate, EstimateOptions, ImageRgb8};
 use bb8_core::{Bbox3, Intrinsics};
 use bb8_data::viz::{draw_pose, ESTIMATE_BLUE};
@@ -146,6 +147,13 @@ pub struct EstimateArgs {
     /// weights set's own (its tau_coarse: 0.3 for the shipped LM-O set, 0.5 in the paper's rule)
     #[arg(long, value_name = "T", value_parser = parse_threshold)]
     coarse_threshold: Option<f32>,
+    /// Split levels of the coarse map, 0 to 4 (not in the paper): candidates are also taken from the
+    /// components above N higher thresholds, evenly spaced between the coarse threshold and 1, so
+    /// that an object merged with a false detection next to it gets a candidate of its own. Default:
+    /// the weights set's own (its split_levels)
+    #[arg(long, value_name = "N",
+          value_parser = clap::value_parser!(u32).range(0..=i64::from(MAX_SPLIT_LEVELS)))]
+    split_levels: Option<u32>,
 }
 
 impl EstimateArgs {
@@ -172,6 +180,7 @@ impl EstimateArgs {
                 .unwrap_or_else(|| net.recommended_window_scales()),
             recentre_passes: usize::from(self.recentre),
             coarse_threshold: self.coarse_threshold,
+            split_levels: self.split_levels,
             ..base
         }
     }

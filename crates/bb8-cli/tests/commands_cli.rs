@@ -293,6 +293,34 @@ fn fit_verifier_writes_a_set_that_eval_uses_with_several_candidates() {
     assert_eq!(fitted.meta.version, bb8_candle::weights::FORMAT_VERSION);
     // Same nets, byte for byte.
     assert_eq!(fitted.tensors().len(), net.tensors().len());
+    assert_eq!(v.features.last().map(String::as_str), Some("edge_support"));
+    assert_eq!(fitted.meta.thresholds, net.meta.thresholds);
+    // The threshold and split levels asked are written as the set's own.
+    let tuned = dir.join("tuned.safetensors");
+    let o = bb8(&[
+        "fit-verifier",
+        "--dataset",
+        &s(&ds),
+        "--weights",
+        &s(&plain),
+        "--out",
+        &s(&tuned),
+        "--coarse-threshold",
+        "0.3",
+        "--split-levels",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let t = bb8_candle::weights::WeightsFile::read(&tuned).unwrap().meta;
+    assert_eq!(
+        (t.thresholds.tau_coarse, t.thresholds.split_levels),
+        (0.3, 1)
+    );
+    let command = t.verifier.unwrap().provenance["command"].to_string();
+    assert!(
+        command.contains("--coarse-threshold 0.3 --split-levels 1"),
+        "{command}"
+    );
 
     // Several candidates without a verifier: one line, no CSV.
     let csv = dir.join("r.csv");
@@ -328,6 +356,8 @@ fn fit_verifier_writes_a_set_that_eval_uses_with_several_candidates() {
     for (args, code) in [
         (vec!["--candidates", "1"], 2),
         (vec!["--candidates", "9"], 2),
+        (vec!["--split-levels", "5"], 2),
+        (vec!["--coarse-threshold", "-0.1"], 2),
     ] {
         let mut a = vec![
             "fit-verifier".to_string(),

@@ -590,6 +590,18 @@ fn bad_inputs_are_one_line_errors() {
         ),
         ([&good[..], &["--recentre", "5"]].concat(), "--recentre"),
         (
+            [&good[..], &["--coarse-threshold", "1.5"]].concat(),
+            "`1.5` is outside 0 to 1",
+        ),
+        (
+            [&good[..], &["--split-levels", "5"]].concat(),
+            "--split-levels",
+        ),
+        (
+            [&good[..], &["--split-levels", "two"]].concat(),
+            "--split-levels",
+        ),
+        (
             [&no_mesh[..], &["--recentre", "1", "--json", j]].concat(),
             "re-centring projects",
         ),
