@@ -244,7 +244,8 @@ pub struct EstimateOptions {
     /// the coarse threshold and at each of `n` higher thresholds
     /// ([`crate::weights::split_thresholds`]), a component whose centroid
     /// lies within [`SAME_CANDIDATE_CELLS`] of an earlier one's passed over.
-    /// Ignored with `known_boxes`. Not in the paper.
+    /// Ignored with `known_boxes` and with one candidate (the paper's rule).
+    /// Not in the paper.
     pub split_levels: Option<u32>,
 }
 
@@ -668,9 +669,14 @@ impl Bb8 {
                 let tau = opts
                     .coarse_threshold
                     .unwrap_or(self.meta.thresholds.tau_coarse);
-                let levels = opts
-                    .split_levels
-                    .unwrap_or(self.meta.thresholds.split_levels);
+                // One candidate is the paper's rule: the largest component
+                // at the coarse threshold, never one of a split level.
+                let levels = match opts.candidates {
+                    1 => 0,
+                    _ => opts
+                        .split_levels
+                        .unwrap_or(self.meta.thresholds.split_levels),
+                };
                 let per_level = Candidates {
                     per_level: opts.candidates,
                     tau_coarse: tau,

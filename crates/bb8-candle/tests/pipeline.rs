@@ -723,7 +723,8 @@ fn the_coarse_threshold_overrides_the_sets() {
 /// Split levels: `None` is the set's own (0, none); at 0 every cell is on
 /// (at most one component), and one split level (0.5) adds the fixture's
 /// components at 0.5 (ranked within their level) after it; one of them may
-/// be passed over as that one again; more than the most is an error.
+/// be passed over as that one again; one candidate ignores them; more than
+/// the most is an error.
 #[test]
 fn split_levels_add_the_components_a_higher_threshold_separates() {
     let net = Bb8::from_file(&fixture("valid_verifier.safetensors")).unwrap();
@@ -755,6 +756,12 @@ fn split_levels_add_the_components_a_higher_threshold_separates() {
     assert_eq!(both[..m], merged[..]);
     assert!(both[m..].iter().all(|c| split.contains(c)), "{both:?}");
     assert!(both.len() - m + 1 >= split.len(), "{both:?} {split:?}");
+    // One candidate is the paper's rule: split levels are not used.
+    let one = |levels| EstimateOptions {
+        candidates: 1,
+        ..at(0.0, levels)
+    };
+    assert_eq!(poses(&one(Some(1))), poses(&one(Some(0))));
     let err = net
         .estimate(&img, &k(), &at(0.2, Some(5)))
         .unwrap_err()

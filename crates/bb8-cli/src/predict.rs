@@ -149,8 +149,9 @@ pub struct EstimateArgs {
     coarse_threshold: Option<f32>,
     /// Split levels of the coarse map, 0 to 4 (not in the paper): candidates are also taken from the
     /// components above N higher thresholds, evenly spaced between the coarse threshold and 1, so
-    /// that an object merged with a false detection next to it gets a candidate of its own. Default:
-    /// the weights set's own (its split_levels)
+    /// that an object merged with a false detection next to it gets a candidate of its own; not used
+    /// with --candidates 1. Default: the weights set's own (its split_levels: 1 for the shipped
+    /// LM-O set)
     #[arg(long, value_name = "N",
           value_parser = clap::value_parser!(u32).range(0..=i64::from(MAX_SPLIT_LEVELS)))]
     split_levels: Option<u32>,
