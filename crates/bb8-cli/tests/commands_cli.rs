@@ -275,15 +275,21 @@ fn fit_verifier_writes_a_set_that_eval_uses_with_several_candidates() {
     bb8_candle::weights::write_with_metadata(&std::fs::read(&shipped).unwrap(), &meta, &plain)
         .unwrap();
     let s = |p: &Path| p.to_str().unwrap().to_string();
-    let o = bb8(&[
-        "fit-verifier",
-        "--dataset",
-        &s(&ds),
-        "--weights",
-        &s(&plain),
-        "--out",
-        &s(&w_out),
-    ]);
+    let fit = |out: &Path, extra: &[&str]| {
+        let (ds, plain, out) = (s(&ds), s(&plain), s(out));
+        let mut a = vec![
+            "fit-verifier",
+            "--dataset",
+            &ds,
+            "--weights",
+            &plain,
+            "--out",
+            &out,
+        ];
+        a.extend_from_slice(extra);
+        bb8(&a)
+    };
+    let o = fit(&w_out, &[]);
     let stdout = String::from_utf8_lossy(&o.stdout).to_string();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(stdout.contains("largest component"), "{stdout}");
@@ -297,28 +303,19 @@ fn fit_verifier_writes_a_set_that_eval_uses_with_several_candidates() {
     assert_eq!(fitted.meta.thresholds, net.meta.thresholds);
     // The threshold and split levels asked are written as the set's own.
     let tuned = dir.join("tuned.safetensors");
-    let o = bb8(&[
-        "fit-verifier",
-        "--dataset",
-        &s(&ds),
-        "--weights",
-        &s(&plain),
-        "--out",
-        &s(&tuned),
-        "--coarse-threshold",
-        "0.3",
-        "--split-levels",
-        "1",
-    ]);
+    let o = fit(
+        &tuned,
+        &["--coarse-threshold", "0.4", "--split-levels", "2"],
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let t = bb8_candle::weights::WeightsFile::read(&tuned).unwrap().meta;
     assert_eq!(
         (t.thresholds.tau_coarse, t.thresholds.split_levels),
-        (0.3, 1)
+        (0.4, 2)
     );
     let command = t.verifier.unwrap().provenance["command"].to_string();
     assert!(
-        command.contains("--coarse-threshold 0.3 --split-levels 1"),
+        command.contains("--coarse-threshold 0.4 --split-levels 2"),
         "{command}"
     );
 
@@ -359,28 +356,9 @@ fn fit_verifier_writes_a_set_that_eval_uses_with_several_candidates() {
         (vec!["--split-levels", "5"], 2),
         (vec!["--coarse-threshold", "-0.1"], 2),
     ] {
-        let mut a = vec![
-            "fit-verifier".to_string(),
-            "--dataset".into(),
-            s(&ds),
-            "--weights".into(),
-            s(&plain),
-            "--out".into(),
-            s(&dir.join("x.safetensors")),
-        ];
-        a.extend(args.iter().map(|x| x.to_string()));
-        let a: Vec<&str> = a.iter().map(String::as_str).collect();
-        one_error_line(&bb8(&a), code);
+        one_error_line(&fit(&dir.join("x.safetensors"), &args), code);
     }
-    let o = bb8(&[
-        "fit-verifier",
-        "--dataset",
-        &s(&ds),
-        "--weights",
-        &s(&plain),
-        "--out",
-        &s(&missing_dir),
-    ]);
+    let o = fit(&missing_dir, &[]);
     assert!(one_error_line(&o, 1).contains("does not exist"));
     let o = bb8(&[
         "fit-verifier",
