@@ -677,12 +677,12 @@ impl Bb8 {
                         .split_levels
                         .unwrap_or(self.meta.thresholds.split_levels),
                 };
-                let per_level = Candidates {
+                let candidates = Candidates {
                     per_level: opts.candidates,
                     tau_coarse: tau,
                     split_levels: levels,
                 };
-                self.locate(image, wanted, per_level, &mut shared)?
+                self.locate(image, wanted, candidates, &mut shared)?
             }
         };
         let groups = map_objects(&located, |&(i, loc)| {

@@ -77,8 +77,9 @@ pub struct CandidateFeatures {
     /// pose has the size and place the segmentation found.
     pub box_iou: f64,
     /// [`RenderAgreement::edge_support`] (0 when too little outline is
-    /// rendered): about 0.6 for an outline laid at random over the window's
-    /// edges, higher when the window has an edge along it.
+    /// rendered): higher when the window has an edge along the pose's
+    /// outline (on the shipped set's verifier frames, a mean of 1.11 for the
+    /// right candidates and 0.50 for the others).
     pub edge_support: f64,
 }
 
