@@ -78,8 +78,8 @@ pub struct CandidateFeatures {
     pub box_iou: f64,
     /// [`RenderAgreement::edge_support`] (0 when too little outline is
     /// rendered): higher when the window has an edge along the pose's
-    /// outline (on the shipped set's verifier frames, a mean of 1.11 for the
-    /// right candidates and 0.50 for the others).
+    /// outline (over the shipped set's candidates on its verifier frames, a
+    /// mean of 1.05 for the right ones and 0.49 for the others).
     pub edge_support: f64,
 }
 
