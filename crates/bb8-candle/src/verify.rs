@@ -173,6 +173,8 @@ pub struct AgreementScratch {
     depth_mm: Vec<f32>,
     rgb: Vec<u8>,
     vertices: Vec<VertexScratch>,
+    /// The window's grey levels, for [`edge_support`].
+    gray: Vec<f32>,
 }
 
 /// What the rendering of a pose says about a window.
@@ -249,7 +251,7 @@ pub fn render_features(
         covered().map(|(i, _)| (gray(&sc.rgb, i), gray(window_rgb, i))),
         MIN_AGREEMENT_PIXELS,
     );
-    let edge_support = edge_support(&sc.mask, window_rgb, size_px);
+    let edge_support = edge_support(&sc.mask, window_rgb, size_px, &mut sc.gray);
     Ok(RenderAgreement {
         covered_px: covered().count(),
         color,
@@ -269,21 +271,29 @@ fn sobel(at: impl Fn(usize, usize) -> f32, u: usize, v: usize) -> (f32, f32) {
 }
 
 /// [`RenderAgreement::edge_support`] of the silhouette `mask` (non-zero:
-/// covered) over the `size_px × size_px` RGB8 window `window_rgb`.
-fn edge_support(mask: &[u8], window_rgb: &[u8], size_px: usize) -> Option<f32> {
+/// covered) over the `size_px × size_px` RGB8 window `window_rgb`; `gray`
+/// holds the window's grey levels (each read by up to eight Sobel taps).
+fn edge_support(
+    mask: &[u8],
+    window_rgb: &[u8],
+    size_px: usize,
+    gray: &mut Vec<f32>,
+) -> Option<f32> {
     if size_px < 3 {
         return None;
     }
-    let gray = |u: usize, v: usize| {
-        let i = 3 * (v * size_px + u);
-        (f32::from(window_rgb[i]) + f32::from(window_rgb[i + 1]) + f32::from(window_rgb[i + 2]))
-            / 3.0
-    };
+    gray.clear();
+    gray.extend(
+        window_rgb
+            .chunks_exact(3)
+            .map(|p| (f32::from(p[0]) + f32::from(p[1]) + f32::from(p[2])) / 3.0),
+    );
+    let level = |u: usize, v: usize| gray[v * size_px + u];
     let inside = |u: usize, v: usize| f32::from(u8::from(mask[v * size_px + u] > 0));
     let (mut all, mut along, mut outline) = (0.0f64, 0.0f64, 0usize);
     for v in 1..size_px - 1 {
         for u in 1..size_px - 1 {
-            let (gx, gy) = sobel(gray, u, v);
+            let (gx, gy) = sobel(level, u, v);
             all += f64::from(gx.hypot(gy));
             let (mx, my) = sobel(inside, u, v);
             let m = mx.hypot(my);
@@ -371,24 +381,24 @@ mod tests {
     #[test]
     fn edge_support_is_high_on_the_outline_and_low_off_it() {
         let (rgb, mask) = square(64, (16, 48), (16, 48));
-        let on = edge_support(&mask, &rgb, 64).unwrap();
+        let on = edge_support(&mask, &rgb, 64, &mut Vec::new()).unwrap();
         // The outline straddles a 160-level step; the window's mean gradient
         // is far smaller, as only the square's rim has any.
         assert!(on > 10.0, "{on}");
         let (_, off_mask) = square(64, (16, 48), (4, 12));
-        let off = edge_support(&off_mask, &rgb, 64).unwrap();
+        let off = edge_support(&off_mask, &rgb, 64, &mut Vec::new()).unwrap();
         assert!(off < 0.1 * on, "{off} {on}");
         // A flat window: no edge anywhere.
         let flat = vec![90u8; 3 * 64 * 64];
-        assert_eq!(edge_support(&mask, &flat, 64), Some(0.0));
+        assert_eq!(edge_support(&mask, &flat, 64, &mut Vec::new()), Some(0.0));
         // Too little outline (one pixel's is the 3x3 around it) or window.
         let (_, tiny) = square(64, (16, 48), (30, 31));
-        assert_eq!(edge_support(&tiny, &rgb, 64), None);
-        assert_eq!(edge_support(&[1; 4], &[0; 12], 2), None);
+        assert_eq!(edge_support(&tiny, &rgb, 64, &mut Vec::new()), None);
+        assert_eq!(edge_support(&[1; 4], &[0; 12], 2, &mut Vec::new()), None);
         // Half the contrast: a ratio, so about the same (the 1 added to the
         // window's mean gradient makes it a little lower).
         let bright: Vec<u8> = rgb.iter().map(|&x| x / 2 + 100).collect();
-        let half = edge_support(&mask, &bright, 64).unwrap();
+        let half = edge_support(&mask, &bright, 64, &mut Vec::new()).unwrap();
         assert!(half > 10.0 && half < on, "{half} {on}");
     }
 
