@@ -29,6 +29,7 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod align;
 pub mod error;
 pub mod json;
 pub mod mesh;

@@ -32,6 +32,7 @@ use bb8_core::{
 };
 use candle_core::{Device, Module, Tensor};
 
+use crate::align::{align_contour, AlignScratch, MAX_ALIGN_ROUNDS};
 use crate::mesh::ObjectMesh;
 use crate::nets::{SegNet, WindowNet};
 use crate::preprocess::{resize_to_tensor, rgb8_to_planes, rgb8_to_tensor, ImageRgb8};
@@ -104,8 +105,9 @@ pub struct StageTimings {
     /// Window resampling and this object's share of the corner net, which
     /// runs once on the windows of all objects of the frame.
     pub corners_s: f64,
-    /// EPnP with refinement, and the depth step when asked
-    /// ([`EstimateOptions::box_depth`]).
+    /// EPnP with refinement, and the depth step and the contour alignment
+    /// when asked ([`EstimateOptions::box_depth`],
+    /// [`EstimateOptions::align_rounds`]).
     pub pnp_s: f64,
     /// Rendering candidate poses and scoring them for the verifier (zero
     /// with one candidate).
@@ -247,6 +249,13 @@ pub struct EstimateOptions {
     /// Ignored with `known_boxes` and with one candidate (the paper's rule).
     /// Not in the paper.
     pub split_levels: Option<u32>,
+    /// Contour-alignment rounds after everything else (0 to
+    /// [`crate::align::MAX_ALIGN_ROUNDS`]; default 0, the paper): a pattern
+    /// search over small pose changes that raises the image gradient across
+    /// the outline of the pose's rendered silhouette
+    /// ([`crate::align::align_contour`]). Needs the object's mesh. Not in the
+    /// paper.
+    pub align_rounds: usize,
 }
 
 impl Default for EstimateOptions {
@@ -264,6 +273,7 @@ impl Default for EstimateOptions {
             recentre_passes: 0,
             coarse_threshold: None,
             split_levels: None,
+            align_rounds: 0,
         }
     }
 }
@@ -524,6 +534,12 @@ impl Bb8 {
                 self.mesh_of(self.objects[i].info.obj_id, "re-centring projects")?;
             }
         }
+        at_most(opts.align_rounds, MAX_ALIGN_ROUNDS, "alignment rounds")?;
+        if opts.align_rounds > 0 {
+            for &i in &wanted {
+                self.mesh_of(self.objects[i].info.obj_id, "contour alignment renders")?;
+            }
+        }
         let compare = opts.candidates > 1 && opts.known_boxes.is_none();
         let verifier = match (&self.meta.verifier, compare) {
             (Some(v), true) => Some(v),
@@ -559,6 +575,7 @@ impl Bb8 {
         };
         let mut out = Vec::new();
         let mut scratch = AgreementScratch::default();
+        let mut align_scratch = AlignScratch::default();
         for ((mine, mut t), pick) in pools.into_iter().zip(picks) {
             let Some(mut best) = pick.and_then(|c| mine.into_iter().nth(c)) else {
                 continue;
@@ -569,7 +586,7 @@ impl Bb8 {
                 t.add_window_stages(&spent);
             }
             best.p.t = t;
-            out.push(self.finish(image, k, best, opts)?);
+            out.push(self.finish(image, k, best, opts, &mut align_scratch)?);
         }
         let order = |e: &Estimate| {
             wanted
@@ -1296,14 +1313,15 @@ impl Bb8 {
         }
     }
 
-    /// The estimate of a chosen candidate: its refinement iterations (§3.4)
-    /// when asked, then the record.
+    /// The estimate of a chosen candidate: its refinement iterations (§3.4),
+    /// the depth step and the contour alignment when asked, then the record.
     fn finish(
         &self,
         image: &ImageRgb8<'_>,
         k: &Intrinsics,
         s: Solved,
         opts: &EstimateOptions,
+        align_scratch: &mut AlignScratch,
     ) -> Result<Estimate> {
         let Solved {
             mut p,
@@ -1334,6 +1352,21 @@ impl Bb8 {
                 &p.loc.soft_box_px,
                 opts.box_depth,
             )?;
+            p.t.pnp_s += t0.elapsed().as_secs_f64();
+        }
+        if opts.align_rounds > 0 {
+            let t0 = Instant::now();
+            let mesh = self.mesh_of(obj.info.obj_id, "contour alignment renders")?;
+            if let Some(a) = align_contour(
+                mesh,
+                &refined.pose,
+                k,
+                image,
+                opts.align_rounds,
+                align_scratch,
+            )? {
+                refined.pose = a.pose;
+            }
             p.t.pnp_s += t0.elapsed().as_secs_f64();
         }
         Ok(Estimate {

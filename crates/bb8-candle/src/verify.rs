@@ -262,7 +262,7 @@ pub fn render_features(
 
 /// Sobel gradient (x, y) at interior pixel `(u, v)` of a `size × size`
 /// image read through `at`, divided by 8 (units of the values per pixel).
-fn sobel(at: impl Fn(usize, usize) -> f32, u: usize, v: usize) -> (f32, f32) {
+pub(crate) fn sobel(at: impl Fn(usize, usize) -> f32, u: usize, v: usize) -> (f32, f32) {
     let gx = (at(u + 1, v - 1) + 2.0 * at(u + 1, v) + at(u + 1, v + 1))
         - (at(u - 1, v - 1) + 2.0 * at(u - 1, v) + at(u - 1, v + 1));
     let gy = (at(u - 1, v + 1) + 2.0 * at(u, v + 1) + at(u + 1, v + 1))

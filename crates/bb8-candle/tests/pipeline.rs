@@ -678,6 +678,65 @@ fn recentring_keeps_the_more_probable_pose() {
     );
 }
 
+/// Contour alignment is the last step: it moves the pose the other stages
+/// gave (same location, corners and candidate) to one whose outline the
+/// image's edges support at least as well, deterministically; 0 rounds is
+/// the default; too many rounds and a set without the meshes are errors.
+#[test]
+fn contour_alignment_moves_only_the_pose() {
+    use bb8_candle::align::{align_contour, AlignScratch, MAX_ALIGN_ROUNDS};
+    assert_eq!(EstimateOptions::default().align_rounds, 0);
+    let rgb = image();
+    let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
+    let net = bb8();
+    let boxes = EstimateOptions {
+        known_boxes: Some(known_box()),
+        ..Default::default()
+    };
+    let aligned = EstimateOptions {
+        align_rounds: 8,
+        ..boxes.clone()
+    };
+    let (a, b) = (
+        net.estimate(&img, &k(), &boxes).unwrap(),
+        net.estimate(&img, &k(), &aligned).unwrap(),
+    );
+    assert_eq!(a.len(), 1, "the fixture's known box should give a pose");
+    let (x, y) = (&a[0], &b[0]);
+    assert_eq!(
+        (x.obj_id, x.candidate, x.box_px, x.center_px, x.corners_px),
+        (y.obj_id, y.candidate, y.box_px, y.center_px, y.corners_px)
+    );
+    // The pipeline's step is `align_contour` on the unaligned pose.
+    let mesh = &net.meshes()[&7];
+    let direct = align_contour(mesh, &x.pose, &k(), &img, 8, &mut AlignScratch::default())
+        .unwrap()
+        .expect("the fixture's pose has an outline in the image");
+    assert_eq!(y.pose, direct.pose);
+    assert!(direct.support_after > direct.support_before);
+    assert_ne!(
+        y.pose, x.pose,
+        "no change raised the support: the test checks little"
+    );
+    assert_eq!(
+        net.estimate(&img, &k(), &aligned).unwrap()[0].pose,
+        y.pose,
+        "alignment is deterministic"
+    );
+    let too_many = EstimateOptions {
+        align_rounds: MAX_ALIGN_ROUNDS + 1,
+        ..boxes.clone()
+    };
+    let err = net.estimate(&img, &k(), &too_many).unwrap_err().to_string();
+    assert!(err.contains("alignment rounds asked; at most"), "{err}");
+    let old = Bb8::from_file(&fixture("valid_v1_0_no_mesh.safetensors")).unwrap();
+    let err = old.estimate(&img, &k(), &aligned).unwrap_err().to_string();
+    assert!(
+        err.contains("no mesh for object 7") && err.contains("contour alignment"),
+        "{err}"
+    );
+}
+
 /// The coarse threshold: `None` is the set's own `tau_coarse`; another value
 /// changes the components the candidates come from; 1 keeps no cell (the threshold is strict), so nothing is found;
 /// values outside 0–1 are errors.

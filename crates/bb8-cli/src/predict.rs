@@ -19,6 +19,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use bb8_candle::align::MAX_ALIGN_ROUNDS;
 use bb8_candle::json::{EstimateRecord, ImageRecord};
 use bb8_candle::pipeline::{MAX_CANDIDATES, MAX_RECENTRE_PASSES};
 use bb8_candle::refine::MAX_REFINE_ITERATIONS;
@@ -155,6 +156,12 @@ pub struct EstimateArgs {
     #[arg(long, value_name = "N",
           value_parser = clap::value_parser!(u32).range(0..=i64::from(MAX_SPLIT_LEVELS)))]
     split_levels: Option<u32>,
+    /// Contour-alignment rounds, 0 to 32 (not in the paper): a last, net-free step that moves each
+    /// estimate by small shifts, depth and rotation changes while the image's edges follow its
+    /// rendered outline better. Needs the objects' meshes
+    #[arg(long, value_name = "N", default_value_t = 0,
+          value_parser = clap::value_parser!(u16).range(0..=MAX_ALIGN_ROUNDS as i64))]
+    align_rounds: u16,
 }
 
 impl EstimateArgs {
@@ -182,6 +189,7 @@ impl EstimateArgs {
             recentre_passes: usize::from(self.recentre),
             coarse_threshold: self.coarse_threshold,
             split_levels: self.split_levels,
+            align_rounds: usize::from(self.align_rounds),
             ..base
         }
     }

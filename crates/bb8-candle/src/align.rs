@@ -1,0 +1,452 @@
+//! Contour alignment: a last, net-free step that moves a pose so that the
+//! outline of its rendered silhouette lies on the image's edges (not in the
+//! paper).
+//!
+//! The corner net sees the object through a 64-pixel window, so its pose is
+//! only as precise as a few window pixels, which for an object 150 image
+//! pixels wide is several image pixels and a few percent of depth. The
+//! object's mesh (shipped in the weights file) says where its outline should
+//! be. This step resamples the image around the pose's silhouette at a finer
+//! scale ([`ALIGN_WINDOW_PX`]), takes the grey levels' Sobel gradient once,
+//! and runs a pattern search over six small pose changes (image-plane shift
+//! in u and v, depth, and rotation about the camera's three axes through the
+//! object's origin), keeping a change only when the mean gradient across the
+//! outline ([`outline_support`]) rises, and halving the steps when none does.
+
+use bb8_core::box_depth::silhouette_box_px;
+use bb8_core::nalgebra::{Rotation3, Vector3};
+use bb8_core::render::{render, RenderConfig, RenderTarget, VertexScratch};
+use bb8_core::resample::resample_rgb8;
+use bb8_core::window::Window;
+use bb8_core::{GeomError, Intrinsics, ObjToCam};
+
+use crate::mesh::ObjectMesh;
+use crate::preprocess::ImageRgb8;
+use crate::verify::{sobel, MIN_OUTLINE_PIXELS};
+use crate::Result;
+
+/// Side of the alignment window \[px\]: twice the pose net's 64, so that a
+/// step of one window pixel is half the pose net's.
+pub const ALIGN_WINDOW_PX: usize = 128;
+
+/// Side of the alignment window over the longest side of the pose's
+/// silhouette box: room for the outline to move.
+pub const ALIGN_MARGIN: f64 = 1.3;
+
+/// Most pattern-search rounds ([`crate::pipeline::EstimateOptions::align_rounds`]).
+pub const MAX_ALIGN_ROUNDS: usize = 32;
+
+/// First step of the image-plane shift, as a fraction of the silhouette
+/// box's longest side.
+pub const SHIFT_STEP_FRACTION: f64 = 0.03;
+
+/// First step of the depth, as a fraction of the depth.
+pub const DEPTH_STEP_FRACTION: f64 = 0.03;
+
+/// First step of each rotation \[rad\] (4°).
+pub const ROTATION_STEP_RAD: f64 = 4.0 * core::f64::consts::PI / 180.0;
+
+/// Times the steps are halved before the search stops.
+pub const MAX_HALVINGS: usize = 4;
+
+/// Reusable buffers of [`align_contour`] (grown, never shrunk).
+#[derive(Debug, Default)]
+pub struct AlignScratch {
+    rgb: Vec<u8>,
+    gray: Vec<f32>,
+    gx: Vec<f32>,
+    gy: Vec<f32>,
+    mask: Vec<u8>,
+    vertices: Vec<VertexScratch>,
+}
+
+/// What [`align_contour`] did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Alignment {
+    /// The aligned pose (the given one when no change raised the support).
+    pub pose: ObjToCam,
+    /// [`outline_support`] of the given pose in the alignment window.
+    pub support_before: f32,
+    /// The same for the aligned pose (never lower).
+    pub support_after: f32,
+    /// Poses rendered and scored, the given one included.
+    pub evaluations: usize,
+}
+
+/// The gradient of a `size × size` grey image, smoothed: Sobel (grey levels
+/// per pixel) then a 5-tap binomial blur along each axis, so that an
+/// outline a pixel or two off an edge still sees it. `gx`/`gy` are resized
+/// to `size²`; the one-pixel border stays zero.
+fn smoothed_gradient(gray: &[f32], size: usize, gx: &mut Vec<f32>, gy: &mut Vec<f32>) {
+    let n = size * size;
+    gx.clear();
+    gx.resize(n, 0.0);
+    gy.clear();
+    gy.resize(n, 0.0);
+    if size < 3 {
+        return;
+    }
+    let level = |u: usize, v: usize| gray[v * size + u];
+    for v in 1..size - 1 {
+        for u in 1..size - 1 {
+            let (x, y) = sobel(level, u, v);
+            gx[v * size + u] = x;
+            gy[v * size + u] = y;
+        }
+    }
+    blur_binomial5(gx, size);
+    blur_binomial5(gy, size);
+}
+
+/// In-place separable `[1, 4, 6, 4, 1] / 16` blur of a `size × size` field,
+/// clamped at the borders.
+fn blur_binomial5(f: &mut [f32], size: usize) {
+    const TAPS: [f32; 5] = [1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
+    let mut line = vec![0.0f32; size];
+    let last = size as isize - 1;
+    let at = |i: isize| i.clamp(0, last) as usize;
+    for v in 0..size {
+        for (u, out) in line.iter_mut().enumerate() {
+            *out = (0..5)
+                .map(|j| TAPS[j] * f[v * size + at(u as isize + j as isize - 2)])
+                .sum();
+        }
+        f[v * size..(v + 1) * size].copy_from_slice(&line);
+    }
+    for u in 0..size {
+        for (v, out) in line.iter_mut().enumerate() {
+            *out = (0..5)
+                .map(|j| TAPS[j] * f[at(v as isize + j as isize - 2) * size + u])
+                .sum();
+        }
+        for (v, &x) in line.iter().enumerate() {
+            f[v * size + u] = x;
+        }
+    }
+}
+
+/// Mean, over the outline pixels of the silhouette `mask` (non-zero:
+/// covered; outline: where the mask's Sobel gradient is not zero, inside
+/// the one-pixel border), of the gradient `(gx, gy)` projected on the
+/// outline's normal, in absolute value (an object may be lighter or darker
+/// than what is behind it) \[grey levels per pixel\]. `None` with fewer than
+/// [`MIN_OUTLINE_PIXELS`] outline pixels.
+pub fn outline_support(mask: &[u8], gx: &[f32], gy: &[f32], size: usize) -> Option<f32> {
+    if size < 3 || mask.len() < size * size || gx.len() < size * size || gy.len() < size * size {
+        return None;
+    }
+    let inside = |u: usize, v: usize| f32::from(u8::from(mask[v * size + u] > 0));
+    let (mut along, mut outline) = (0.0f64, 0usize);
+    for v in 1..size - 1 {
+        let row = &mask[(v - 1) * size..(v + 2) * size];
+        // Rows without a change of coverage have no outline pixel.
+        if row.iter().all(|&m| m > 0) || row.iter().all(|&m| m == 0) {
+            continue;
+        }
+        for u in 1..size - 1 {
+            let (mx, my) = sobel(inside, u, v);
+            let m = mx.hypot(my);
+            if m > 0.0 {
+                let i = v * size + u;
+                along += f64::from((gx[i] * mx + gy[i] * my).abs() / m);
+                outline += 1;
+            }
+        }
+    }
+    (outline >= MIN_OUTLINE_PIXELS).then(|| (along / outline as f64) as f32)
+}
+
+/// One of the six pose changes of the search, by `step` (its unit: image px
+/// for the shifts, a fraction of the depth, rad for the rotations).
+fn perturbed(pose: &ObjToCam, k: &Intrinsics, axis: usize, step: f64) -> ObjToCam {
+    let t = pose.cam_t_obj;
+    match axis {
+        // The origin's projection moves by `step` px at its depth.
+        0 => ObjToCam::new(
+            pose.cam_r_obj,
+            t + Vector3::new(step * t.z / k.fx, 0.0, 0.0),
+        ),
+        1 => ObjToCam::new(
+            pose.cam_r_obj,
+            t + Vector3::new(0.0, step * t.z / k.fy, 0.0),
+        ),
+        // Along the line of sight: the origin's projection stays.
+        2 => ObjToCam::new(pose.cam_r_obj, t * (1.0 + step)),
+        _ => {
+            let mut w = Vector3::zeros();
+            w[axis - 3] = step;
+            ObjToCam::new(Rotation3::new(w) * pose.cam_r_obj, t)
+        }
+    }
+}
+
+/// Contour alignment of `pose` (object `mesh`, camera `k`) on `image`: at
+/// most `rounds` rounds of a pattern search (each tries the six changes
+/// both ways and moves to the best that raises [`outline_support`], or
+/// halves the steps when none does, at most [`MAX_HALVINGS`] times). The
+/// window is [`ALIGN_WINDOW_PX`] wide, [`ALIGN_MARGIN`] × the longest side
+/// of the given pose's silhouette box, around that box.
+///
+/// Returns `None` (nothing to align) when a vertex of the pose is behind
+/// the camera or its outline in the window is under [`MIN_OUTLINE_PIXELS`]
+/// pixels. Errors: what the renderer or the resampler reject (a bad mesh,
+/// intrinsics, or an image of the wrong length).
+pub fn align_contour(
+    mesh: &ObjectMesh,
+    pose: &ObjToCam,
+    k: &Intrinsics,
+    image: &ImageRgb8<'_>,
+    rounds: usize,
+    scratch: &mut AlignScratch,
+) -> Result<Option<Alignment>> {
+    let silhouette = match silhouette_box_px(mesh.positions_mm(), pose, k) {
+        Ok(b) => b,
+        Err(GeomError::BehindCamera) => return Ok(None),
+        Err(e) => return Err(e.into()),
+    };
+    let longest = silhouette.width().max(silhouette.height()).max(1.0);
+    let size = ALIGN_WINDOW_PX;
+    let window = Window::centered(&silhouette.center(), ALIGN_MARGIN * longest, size)?;
+    let k_win = window.intrinsics(k)?;
+    let sc = scratch;
+    sc.rgb.resize(3 * size * size, 0);
+    resample_rgb8(
+        image.data,
+        image.width,
+        image.height,
+        &window.resample_spec(false),
+        &mut sc.rgb,
+    )?;
+    sc.gray.clear();
+    sc.gray.extend(
+        sc.rgb
+            .chunks_exact(3)
+            .map(|p| (f32::from(p[0]) + f32::from(p[1]) + f32::from(p[2])) / 3.0),
+    );
+    smoothed_gradient(&sc.gray, size, &mut sc.gx, &mut sc.gy);
+    sc.mask.resize(size * size, 0);
+    sc.vertices
+        .resize(mesh.positions_mm().len(), VertexScratch::default());
+    let mesh_ref = mesh.mesh_ref()?;
+    let mut evaluations = 0usize;
+    let mut support = |p: &ObjToCam| -> Result<Option<f32>> {
+        evaluations += 1;
+        sc.mask.fill(0);
+        let mut t = RenderTarget::new(size, size)
+            .with_mask(&mut sc.mask)
+            .with_vertex_scratch(&mut sc.vertices);
+        match render(&mesh_ref, p, &k_win, &mut t, &RenderConfig::default()) {
+            Ok(_) => {}
+            // A change that puts a vertex behind the camera is not taken.
+            Err(GeomError::BehindCamera) => return Ok(None),
+            Err(e) => return Err(e.into()),
+        }
+        Ok(outline_support(&sc.mask, &sc.gx, &sc.gy, size))
+    };
+    let Some(before) = support(pose)? else {
+        return Ok(None);
+    };
+    let mut steps = [
+        SHIFT_STEP_FRACTION * longest,
+        SHIFT_STEP_FRACTION * longest,
+        DEPTH_STEP_FRACTION,
+        ROTATION_STEP_RAD,
+        ROTATION_STEP_RAD,
+        ROTATION_STEP_RAD,
+    ];
+    let (mut best, mut best_support, mut halvings) = (*pose, before, 0usize);
+    for _ in 0..rounds {
+        let mut round_best: Option<(ObjToCam, f32)> = None;
+        for (axis, &step) in steps.iter().enumerate() {
+            for sign in [1.0, -1.0] {
+                let p = perturbed(&best, k, axis, sign * step);
+                if let Some(s) = support(&p)? {
+                    if s > round_best.map_or(best_support, |(_, b)| b) {
+                        round_best = Some((p, s));
+                    }
+                }
+            }
+        }
+        match round_best {
+            Some((p, s)) => (best, best_support) = (p, s),
+            None if halvings < MAX_HALVINGS => {
+                halvings += 1;
+                steps.iter_mut().for_each(|s| *s *= 0.5);
+            }
+            None => break,
+        }
+    }
+    Ok(Some(Alignment {
+        pose: best,
+        support_before: before,
+        support_after: best_support,
+        evaluations,
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    use bb8_core::nalgebra::Point3;
+
+    /// An 80 × 50 × 36 mm box (no symmetry that a small turn would hide).
+    fn box_mesh() -> ObjectMesh {
+        let (x, y, z) = (40.0, 25.0, 18.0);
+        let p: Vec<Point3<f64>> = (0..8)
+            .map(|i| {
+                Point3::new(
+                    if i & 1 == 0 { -x } else { x },
+                    if i & 2 == 0 { -y } else { y },
+                    if i & 4 == 0 { -z } else { z },
+                )
+            })
+            .collect();
+        let quads = [
+            [0, 2, 3, 1],
+            [4, 5, 7, 6],
+            [0, 1, 5, 4],
+            [2, 6, 7, 3],
+            [0, 4, 6, 2],
+            [1, 3, 7, 5],
+        ];
+        let faces = quads
+            .iter()
+            .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
+            .collect();
+        ObjectMesh::from_f64(1, &p, faces, Some(vec![[210, 180, 90]; 8])).unwrap()
+    }
+
+    fn k() -> Intrinsics {
+        Intrinsics::new(500.0, 500.0, 160.0, 120.0).unwrap()
+    }
+
+    /// The box rendered at `pose` over a 320 × 240 background of soft
+    /// stripes (edges of its own that the outline must not take).
+    fn scene(mesh: &ObjectMesh, pose: &ObjToCam) -> Vec<u8> {
+        let (w, h) = (320, 240);
+        let mut rgb = vec![0u8; 3 * w * h];
+        for v in 0..h {
+            for u in 0..w {
+                let g = (70.0 + 25.0 * ((u as f64) * 0.15 + (v as f64) * 0.05).sin()) as u8;
+                rgb[3 * (v * w + u)..3 * (v * w + u) + 3].copy_from_slice(&[g, g, g + 10]);
+            }
+        }
+        let mut depth = vec![0f32; w * h];
+        let mut mask = vec![0u8; w * h];
+        let mut t = RenderTarget::new(w, h)
+            .with_rgb(&mut rgb)
+            .with_depth(&mut depth)
+            .with_mask(&mut mask);
+        render(
+            &mesh.mesh_ref().unwrap(),
+            pose,
+            &k(),
+            &mut t,
+            &RenderConfig::default(),
+        )
+        .unwrap();
+        rgb
+    }
+
+    /// Mean distance \[px\] between the projections of the mesh's vertices
+    /// under two poses.
+    fn mean_shift_px(mesh: &ObjectMesh, a: &ObjToCam, b: &ObjToCam) -> f64 {
+        let k = k();
+        let p = mesh.positions_mm();
+        p.iter()
+            .map(|x| {
+                let (u, v) = (
+                    k.project(&a.transform_point(x)).unwrap(),
+                    k.project(&b.transform_point(x)).unwrap(),
+                );
+                (u - v).norm()
+            })
+            .sum::<f64>()
+            / p.len() as f64
+    }
+
+    #[test]
+    fn alignment_brings_a_perturbed_pose_back_onto_the_outline() {
+        let mesh = box_mesh();
+        let truth = ObjToCam::new(
+            Rotation3::new(Vector3::new(0.5, -0.6, 0.3)),
+            Vector3::new(10.0, -5.0, 450.0),
+        );
+        let rgb = scene(&mesh, &truth);
+        let image = ImageRgb8::new(&rgb, 320, 240).unwrap();
+        let off = ObjToCam::new(
+            Rotation3::new(Vector3::new(0.03, -0.02, 0.04)) * truth.cam_r_obj,
+            Vector3::new(16.0, -10.0, 470.0),
+        );
+        let before = mean_shift_px(&mesh, &off, &truth);
+        assert!(before > 4.0, "{before}");
+        let mut scratch = AlignScratch::default();
+        let a = align_contour(&mesh, &off, &k(), &image, 24, &mut scratch)
+            .unwrap()
+            .unwrap();
+        let after = mean_shift_px(&mesh, &a.pose, &truth);
+        assert!(after < 0.3 * before, "{after} px after, {before} before");
+        assert!(a.support_after > a.support_before);
+        assert!(a.evaluations > 12 && a.evaluations <= 1 + 24 * 12);
+        // The true pose stays where it is, to a fraction of a pixel.
+        let stay = align_contour(&mesh, &truth, &k(), &image, 24, &mut scratch)
+            .unwrap()
+            .unwrap();
+        assert!(mean_shift_px(&mesh, &stay.pose, &truth) < 1.0);
+        // Zero rounds: the pose as given, scored once.
+        let none = align_contour(&mesh, &off, &k(), &image, 0, &mut scratch)
+            .unwrap()
+            .unwrap();
+        assert_eq!((none.pose, none.evaluations), (off, 1));
+        assert_eq!(none.support_after, none.support_before);
+        // Deterministic.
+        let again = align_contour(&mesh, &off, &k(), &image, 24, &mut scratch)
+            .unwrap()
+            .unwrap();
+        assert_eq!(again, a);
+        // Behind the camera: nothing to align.
+        let behind = ObjToCam::new(truth.cam_r_obj, Vector3::new(0.0, 0.0, -450.0));
+        assert_eq!(
+            align_contour(&mesh, &behind, &k(), &image, 4, &mut scratch).unwrap(),
+            None
+        );
+    }
+
+    #[test]
+    fn outline_support_follows_the_edge() {
+        // A vertical step at u = 8 of a 16-pixel image, gradient along u.
+        let size = 16;
+        let gray: Vec<f32> = (0..size * size)
+            .map(|i| if i % size < 8 { 20.0 } else { 180.0 })
+            .collect();
+        let (mut gx, mut gy) = (Vec::new(), Vec::new());
+        smoothed_gradient(&gray, size, &mut gx, &mut gy);
+        let mask_left_of =
+            |c: usize| -> Vec<u8> { (0..size * size).map(|i| u8::from(i % size < c)).collect() };
+        let on = outline_support(&mask_left_of(8), &gx, &gy, size).unwrap();
+        let near = outline_support(&mask_left_of(10), &gx, &gy, size).unwrap();
+        let far = outline_support(&mask_left_of(13), &gx, &gy, size).unwrap();
+        assert!(on > near && near > far, "{on} {near} {far}");
+        assert!(far < 0.05 * on, "{far} {on}");
+        // Full or empty mask: no outline.
+        assert_eq!(outline_support(&vec![1; size * size], &gx, &gy, size), None);
+        assert_eq!(outline_support(&vec![0; size * size], &gx, &gy, size), None);
+        assert_eq!(outline_support(&[1; 4], &gx, &gy, size), None);
+    }
+
+    #[test]
+    fn blur_keeps_a_constant_and_spreads_a_spike() {
+        let mut flat = vec![3.0f32; 25];
+        blur_binomial5(&mut flat, 5);
+        assert!(flat.iter().all(|&x| (x - 3.0).abs() < 1e-6));
+        let mut spike = vec![0.0f32; 81];
+        spike[4 * 9 + 4] = 256.0;
+        blur_binomial5(&mut spike, 9);
+        assert!((spike[4 * 9 + 4] - 36.0).abs() < 1e-4);
+        assert!((spike[4 * 9 + 5] - 24.0).abs() < 1e-4);
+        assert!((spike[3 * 9 + 5] - 16.0).abs() < 1e-4);
+        assert!((spike.iter().sum::<f32>() - 256.0).abs() < 1e-3);
+    }
+}
