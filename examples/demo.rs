@@ -117,6 +117,7 @@ fn run(o: &Options) -> Result<(), String> {
                     box_depth: net.recommended_box_depth(),
                     range_choice: net.recommended_range_choice(),
                     window_scales: net.recommended_window_scales(),
+                    align_rounds: net.recommended_align_rounds(),
                     ..EstimateOptions::default()
                 },
             )

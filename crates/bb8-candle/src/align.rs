@@ -15,7 +15,7 @@
 
 use bb8_core::box_depth::silhouette_box_px;
 use bb8_core::nalgebra::{Rotation3, Vector3};
-use bb8_core::render::{render, RenderConfig, RenderTarget, VertexScratch};
+use bb8_core::render::{render, Culling, RenderConfig, RenderTarget, VertexScratch};
 use bb8_core::resample::resample_rgb8;
 use bb8_core::window::Window;
 use bb8_core::{GeomError, Intrinsics, ObjToCam};
@@ -30,8 +30,13 @@ use crate::Result;
 pub const ALIGN_WINDOW_PX: usize = 128;
 
 /// Side of the alignment window over the longest side of the pose's
-/// silhouette box: room for the outline to move.
-pub const ALIGN_MARGIN: f64 = 1.3;
+/// silhouette box: room for the outline to move (1.6 scored above 1.3 and
+/// 2.0 on the held-out synthetic tuning frames, training log "Session 25").
+pub const ALIGN_MARGIN: f64 = 1.6;
+
+/// Passes of the 5-tap binomial blur over the gradient (2 scored above 0,
+/// 1 and 3 on the same frames).
+pub const BLUR_PASSES: usize = 2;
 
 /// Most pattern-search rounds ([`crate::pipeline::EstimateOptions::align_rounds`]).
 pub const MAX_ALIGN_ROUNDS: usize = 32;
@@ -74,8 +79,8 @@ pub struct Alignment {
 }
 
 /// The gradient of a `size × size` grey image, smoothed: Sobel (grey levels
-/// per pixel) then a 5-tap binomial blur along each axis, so that an
-/// outline a pixel or two off an edge still sees it. `gx`/`gy` are resized
+/// per pixel) then [`BLUR_PASSES`] of a 5-tap binomial blur along each
+/// axis, so that an outline a few pixels off an edge still sees it. `gx`/`gy` are resized
 /// to `size²`; the one-pixel border stays zero.
 fn smoothed_gradient(gray: &[f32], size: usize, gx: &mut Vec<f32>, gy: &mut Vec<f32>) {
     let n = size * size;
@@ -94,8 +99,10 @@ fn smoothed_gradient(gray: &[f32], size: usize, gx: &mut Vec<f32>, gy: &mut Vec<
             gy[v * size + u] = y;
         }
     }
-    blur_binomial5(gx, size);
-    blur_binomial5(gy, size);
+    for _ in 0..BLUR_PASSES {
+        blur_binomial5(gx, size);
+        blur_binomial5(gy, size);
+    }
 }
 
 /// In-place separable `[1, 4, 6, 4, 1] / 16` blur of a `size × size` field,
@@ -143,7 +150,15 @@ pub fn outline_support(mask: &[u8], gx: &[f32], gy: &[f32], size: usize) -> Opti
         if row.iter().all(|&m| m > 0) || row.iter().all(|&m| m == 0) {
             continue;
         }
+        let (up, here, down) = (&row[..size], &row[size..2 * size], &row[2 * size..]);
         for u in 1..size - 1 {
+            // A uniform 3 × 3 neighbourhood has a zero Sobel gradient: most
+            // pixels, skipped before any arithmetic.
+            let x = here[u];
+            let same = |r: &[u8]| r[u - 1] == x && r[u] == x && r[u + 1] == x;
+            if same(up) && same(here) && same(down) {
+                continue;
+            }
             let (mx, my) = sobel(inside, u, v);
             let m = mx.hypot(my);
             if m > 0.0 {
@@ -235,7 +250,10 @@ pub fn align_contour(
         let mut t = RenderTarget::new(size, size)
             .with_mask(&mut sc.mask)
             .with_vertex_scratch(&mut sc.vertices);
-        match render(&mesh_ref, p, &k_win, &mut t, &RenderConfig::default()) {
+        // A closed mesh's front faces cover its whole silhouette: the back
+        // faces, about half, need no rasterising.
+        let cfg = RenderConfig::default().culling(Culling::Back);
+        match render(&mesh_ref, p, &k_win, &mut t, &cfg) {
             Ok(_) => {}
             // A change that puts a vertex behind the camera is not taken.
             Err(GeomError::BehindCamera) => return Ok(None),

@@ -278,6 +278,11 @@ impl Default for EstimateOptions {
     }
 }
 
+/// Contour-alignment rounds [`Bb8::recommended_align_rounds`] gives a set
+/// with its objects' meshes: on the held-out synthetic tuning frames 24
+/// scored above 8 and 16, and 32 no better (training log "Session 25").
+pub const RECOMMENDED_ALIGN_ROUNDS: usize = 24;
+
 /// Most re-centring passes ([`EstimateOptions::recentre_passes`]).
 pub const MAX_RECENTRE_PASSES: usize = 4;
 
@@ -470,15 +475,31 @@ impl Bb8 {
     /// the pooled AR_MSSD by 0.02 (segmentation) and 0.08 (known boxes) and
     /// left AR_MSPD within ±0.007 (README, "Depth from the located box").
     pub fn recommended_box_depth(&self) -> BoxDepth {
-        if self
-            .objects
-            .iter()
-            .all(|o| self.meshes.contains_key(&o.info.obj_id))
-        {
+        if self.has_every_mesh() {
             BoxDepth::Cover
         } else {
             BoxDepth::Off
         }
+    }
+
+    /// [`RECOMMENDED_ALIGN_ROUNDS`] for a set with every object's mesh (the
+    /// contour alignment renders it), 0 (the paper's method) otherwise. On
+    /// the twelve held-out synthetic LM-O columns with the shipped set it
+    /// raised the mean AR_MSPD from 0.4786 to 0.5246 and every column's
+    /// AR_MSSD (README, "Contour alignment").
+    pub fn recommended_align_rounds(&self) -> usize {
+        if self.has_every_mesh() {
+            RECOMMENDED_ALIGN_ROUNDS
+        } else {
+            0
+        }
+    }
+
+    /// Whether the set holds the mesh of every object it knows.
+    fn has_every_mesh(&self) -> bool {
+        self.objects
+            .iter()
+            .all(|o| self.meshes.contains_key(&o.info.obj_id))
     }
 
     /// [`RangeChoice::Verifier`] for a set with a candidate verifier (a set

@@ -680,8 +680,9 @@ fn recentring_keeps_the_more_probable_pose() {
 
 /// Contour alignment is the last step: it moves the pose the other stages
 /// gave (same location, corners and candidate) to one whose outline the
-/// image's edges support at least as well, deterministically; 0 rounds is
-/// the default; too many rounds and a set without the meshes are errors.
+/// image's edges support better, deterministically; 0 rounds is the
+/// library's default, and the recommendation for a set without meshes; too
+/// many rounds and a set without the meshes are errors.
 #[test]
 fn contour_alignment_moves_only_the_pose() {
     use bb8_candle::align::{align_contour, AlignScratch, MAX_ALIGN_ROUNDS};
@@ -735,6 +736,12 @@ fn contour_alignment_moves_only_the_pose() {
         err.contains("no mesh for object 7") && err.contains("contour alignment"),
         "{err}"
     );
+    // Recommended only for a set with its meshes.
+    assert_eq!(
+        net.recommended_align_rounds(),
+        bb8_candle::pipeline::RECOMMENDED_ALIGN_ROUNDS
+    );
+    assert_eq!(old.recommended_align_rounds(), 0);
 }
 
 /// The coarse threshold: `None` is the set's own `tau_coarse`; another value

@@ -158,10 +158,11 @@ pub struct EstimateArgs {
     split_levels: Option<u32>,
     /// Contour-alignment rounds, 0 to 32 (not in the paper): a last, net-free step that moves each
     /// estimate by small shifts, depth and rotation changes while the image's edges follow its
-    /// rendered outline better. Needs the objects' meshes
-    #[arg(long, value_name = "N", default_value_t = 0,
+    /// rendered outline better; 0 keeps the pose as the other steps left it. Needs the objects'
+    /// meshes. Default: 24 for a set that holds them, else 0
+    #[arg(long, value_name = "N",
           value_parser = clap::value_parser!(u16).range(0..=MAX_ALIGN_ROUNDS as i64))]
-    align_rounds: u16,
+    align_rounds: Option<u16>,
 }
 
 impl EstimateArgs {
@@ -189,7 +190,9 @@ impl EstimateArgs {
             recentre_passes: usize::from(self.recentre),
             coarse_threshold: self.coarse_threshold,
             split_levels: self.split_levels,
-            align_rounds: usize::from(self.align_rounds),
+            align_rounds: self
+                .align_rounds
+                .map_or_else(|| net.recommended_align_rounds(), usize::from),
             ..base
         }
     }

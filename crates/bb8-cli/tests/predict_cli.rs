@@ -180,11 +180,26 @@ fn the_depth_step_moves_estimates_only_nearer_along_their_line_of_sight() {
             })
             .collect()
     };
-    let (off, cover) = (run(&["--box-depth", "off"]), run(&["--box-depth", "cover"]));
+    // The depth step alone: no contour alignment after it.
+    let (off, cover) = (
+        run(&["--box-depth", "off", "--align-rounds", "0"]),
+        run(&["--box-depth", "cover", "--align-rounds", "0"]),
+    );
     // A set with its meshes gets the depth step by default, and with its
     // verifier the verifier's range choice.
-    assert_eq!(run(&[]), cover);
-    assert_eq!(run(&["--range-choice", "verifier"]), cover);
+    assert_eq!(run(&["--align-rounds", "0"]), cover);
+    assert_eq!(
+        run(&["--range-choice", "verifier", "--align-rounds", "0"]),
+        cover
+    );
+    // And 24 rounds of contour alignment after it, which move the poses.
+    let aligned = run(&[]);
+    assert_eq!(
+        aligned,
+        run(&["--box-depth", "cover", "--align-rounds", "24"])
+    );
+    assert_eq!(aligned.len(), cover.len());
+    assert_ne!(aligned, cover);
     assert!(!off.is_empty());
     assert_eq!(off.len(), cover.len());
     let mut moved = 0;
