@@ -20,9 +20,9 @@ use bb8_core::resample::resample_rgb8;
 use bb8_core::window::Window;
 use bb8_core::{GeomError, Intrinsics, ObjToCam};
 
+use crate::gradient::{gray_levels, outline_sum, sobel_field, MIN_OUTLINE_PIXELS};
 use crate::mesh::ObjectMesh;
 use crate::preprocess::ImageRgb8;
-use crate::verify::{sobel, MIN_OUTLINE_PIXELS};
 use crate::Result;
 
 /// Side of the alignment window \[px\]: twice the pose net's 64, so that a
@@ -80,24 +80,12 @@ pub struct Alignment {
 
 /// The gradient of a `size × size` grey image, smoothed: Sobel (grey levels
 /// per pixel) then [`BLUR_PASSES`] of a 5-tap binomial blur along each
-/// axis, so that an outline a few pixels off an edge still sees it. `gx`/`gy` are resized
-/// to `size²`; the one-pixel border stays zero.
+/// axis, so that an outline a few pixels off an edge still sees it.
+/// `gx`/`gy` are resized to `size²`.
 fn smoothed_gradient(gray: &[f32], size: usize, gx: &mut Vec<f32>, gy: &mut Vec<f32>) {
-    let n = size * size;
-    gx.clear();
-    gx.resize(n, 0.0);
-    gy.clear();
-    gy.resize(n, 0.0);
+    sobel_field(gray, size, gx, gy);
     if size < 3 {
         return;
-    }
-    let level = |u: usize, v: usize| gray[v * size + u];
-    for v in 1..size - 1 {
-        for u in 1..size - 1 {
-            let (x, y) = sobel(level, u, v);
-            gx[v * size + u] = x;
-            gy[v * size + u] = y;
-        }
     }
     for _ in 0..BLUR_PASSES {
         blur_binomial5(gx, size);
@@ -137,37 +125,9 @@ fn blur_binomial5(f: &mut [f32], size: usize) {
 /// the one-pixel border), of the gradient `(gx, gy)` projected on the
 /// outline's normal, in absolute value (an object may be lighter or darker
 /// than what is behind it) \[grey levels per pixel\]. `None` with fewer than
-/// [`MIN_OUTLINE_PIXELS`] outline pixels.
+/// [`MIN_OUTLINE_PIXELS`] outline pixels or a buffer shorter than `size²`.
 pub fn outline_support(mask: &[u8], gx: &[f32], gy: &[f32], size: usize) -> Option<f32> {
-    if size < 3 || mask.len() < size * size || gx.len() < size * size || gy.len() < size * size {
-        return None;
-    }
-    let inside = |u: usize, v: usize| f32::from(u8::from(mask[v * size + u] > 0));
-    let (mut along, mut outline) = (0.0f64, 0usize);
-    for v in 1..size - 1 {
-        let row = &mask[(v - 1) * size..(v + 2) * size];
-        // Rows without a change of coverage have no outline pixel.
-        if row.iter().all(|&m| m > 0) || row.iter().all(|&m| m == 0) {
-            continue;
-        }
-        let (up, here, down) = (&row[..size], &row[size..2 * size], &row[2 * size..]);
-        for u in 1..size - 1 {
-            // A uniform 3 × 3 neighbourhood has a zero Sobel gradient: most
-            // pixels, skipped before any arithmetic.
-            let x = here[u];
-            let same = |r: &[u8]| r[u - 1] == x && r[u] == x && r[u + 1] == x;
-            if same(up) && same(here) && same(down) {
-                continue;
-            }
-            let (mx, my) = sobel(inside, u, v);
-            let m = mx.hypot(my);
-            if m > 0.0 {
-                let i = v * size + u;
-                along += f64::from((gx[i] * mx + gy[i] * my).abs() / m);
-                outline += 1;
-            }
-        }
-    }
+    let (along, outline) = outline_sum(mask, gx, gy, size)?;
     (outline >= MIN_OUTLINE_PIXELS).then(|| (along / outline as f64) as f32)
 }
 
@@ -232,12 +192,7 @@ pub fn align_contour(
         &window.resample_spec(false),
         &mut sc.rgb,
     )?;
-    sc.gray.clear();
-    sc.gray.extend(
-        sc.rgb
-            .chunks_exact(3)
-            .map(|p| (f32::from(p[0]) + f32::from(p[1]) + f32::from(p[2])) / 3.0),
-    );
+    gray_levels(&sc.rgb, &mut sc.gray);
     smoothed_gradient(&sc.gray, size, &mut sc.gx, &mut sc.gy);
     sc.mask.resize(size * size, 0);
     sc.vertices

@@ -31,6 +31,7 @@
 
 pub mod align;
 pub mod error;
+mod gradient;
 pub mod json;
 pub mod mesh;
 pub mod nets;

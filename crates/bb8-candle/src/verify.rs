@@ -21,6 +21,7 @@ use bb8_core::render::{render, RenderConfig, RenderTarget, VertexScratch};
 use bb8_core::{Intrinsics, ObjToCam};
 use serde::{Deserialize, Serialize};
 
+use crate::gradient::{gray_levels, outline_sum, sobel_field};
 use crate::mesh::ObjectMesh;
 use crate::{Error, Result};
 
@@ -29,9 +30,7 @@ use crate::{Error, Result};
 /// nothing.
 pub const MIN_AGREEMENT_PIXELS: usize = 16;
 
-/// Fewest outline pixels over which [`RenderAgreement::edge_support`] is
-/// computed.
-pub const MIN_OUTLINE_PIXELS: usize = 16;
+pub use crate::gradient::MIN_OUTLINE_PIXELS;
 
 /// Number of [`CandidateFeatures`] values.
 pub const FEATURE_COUNT: usize = 8;
@@ -173,8 +172,7 @@ pub struct AgreementScratch {
     depth_mm: Vec<f32>,
     rgb: Vec<u8>,
     vertices: Vec<VertexScratch>,
-    /// The window's grey levels, for [`edge_support`].
-    gray: Vec<f32>,
+    edge: EdgeScratch,
 }
 
 /// What the rendering of a pose says about a window.
@@ -251,7 +249,7 @@ pub fn render_features(
         covered().map(|(i, _)| (gray(&sc.rgb, i), gray(window_rgb, i))),
         MIN_AGREEMENT_PIXELS,
     );
-    let edge_support = edge_support(&sc.mask, window_rgb, size_px, &mut sc.gray);
+    let edge_support = edge_support(&sc.mask, window_rgb, size_px, &mut sc.edge);
     Ok(RenderAgreement {
         covered_px: covered().count(),
         color,
@@ -260,54 +258,41 @@ pub fn render_features(
     })
 }
 
-/// Sobel gradient (x, y) at interior pixel `(u, v)` of a `size × size`
-/// image read through `at`, divided by 8 (units of the values per pixel).
-pub(crate) fn sobel(at: impl Fn(usize, usize) -> f32, u: usize, v: usize) -> (f32, f32) {
-    let gx = (at(u + 1, v - 1) + 2.0 * at(u + 1, v) + at(u + 1, v + 1))
-        - (at(u - 1, v - 1) + 2.0 * at(u - 1, v) + at(u - 1, v + 1));
-    let gy = (at(u - 1, v + 1) + 2.0 * at(u, v + 1) + at(u + 1, v + 1))
-        - (at(u - 1, v - 1) + 2.0 * at(u, v - 1) + at(u + 1, v - 1));
-    (gx / 8.0, gy / 8.0)
-}
-
 /// [`RenderAgreement::edge_support`] of the silhouette `mask` (non-zero:
-/// covered) over the `size_px × size_px` RGB8 window `window_rgb`; `gray`
-/// holds the window's grey levels (each read by up to eight Sobel taps).
+/// covered) over the `size_px × size_px` RGB8 window `window_rgb`, with
+/// the window's grey levels and gradient in `sc`.
 fn edge_support(
     mask: &[u8],
     window_rgb: &[u8],
     size_px: usize,
-    gray: &mut Vec<f32>,
+    sc: &mut EdgeScratch,
 ) -> Option<f32> {
     if size_px < 3 {
         return None;
     }
-    gray.clear();
-    gray.extend(
-        window_rgb
-            .chunks_exact(3)
-            .map(|p| (f32::from(p[0]) + f32::from(p[1]) + f32::from(p[2])) / 3.0),
-    );
-    let level = |u: usize, v: usize| gray[v * size_px + u];
-    let inside = |u: usize, v: usize| f32::from(u8::from(mask[v * size_px + u] > 0));
-    let (mut all, mut along, mut outline) = (0.0f64, 0.0f64, 0usize);
+    gray_levels(window_rgb, &mut sc.gray);
+    sobel_field(&sc.gray, size_px, &mut sc.gx, &mut sc.gy);
+    let mut all = 0.0f64;
     for v in 1..size_px - 1 {
         for u in 1..size_px - 1 {
-            let (gx, gy) = sobel(level, u, v);
-            all += f64::from(gx.hypot(gy));
-            let (mx, my) = sobel(inside, u, v);
-            let m = mx.hypot(my);
-            if m > 0.0 {
-                along += f64::from((gx * mx + gy * my).abs() / m);
-                outline += 1;
-            }
+            let i = v * size_px + u;
+            all += f64::from(sc.gx[i].hypot(sc.gy[i]));
         }
     }
+    let (along, outline) = outline_sum(mask, &sc.gx, &sc.gy, size_px)?;
     if outline < MIN_OUTLINE_PIXELS {
         return None;
     }
     let mean_all = all / ((size_px - 2) * (size_px - 2)) as f64;
     Some((along / outline as f64 / (1.0 + mean_all)) as f32)
+}
+
+/// The window's grey levels and their Sobel gradient, for [`edge_support`].
+#[derive(Debug, Default)]
+struct EdgeScratch {
+    gray: Vec<f32>,
+    gx: Vec<f32>,
+    gy: Vec<f32>,
 }
 
 /// Pearson correlation of the pairs `(x, y)`; `None` for fewer than
@@ -381,24 +366,33 @@ mod tests {
     #[test]
     fn edge_support_is_high_on_the_outline_and_low_off_it() {
         let (rgb, mask) = square(64, (16, 48), (16, 48));
-        let on = edge_support(&mask, &rgb, 64, &mut Vec::new()).unwrap();
+        let on = edge_support(&mask, &rgb, 64, &mut EdgeScratch::default()).unwrap();
         // The outline straddles a 160-level step; the window's mean gradient
         // is far smaller, as only the square's rim has any.
         assert!(on > 10.0, "{on}");
         let (_, off_mask) = square(64, (16, 48), (4, 12));
-        let off = edge_support(&off_mask, &rgb, 64, &mut Vec::new()).unwrap();
+        let off = edge_support(&off_mask, &rgb, 64, &mut EdgeScratch::default()).unwrap();
         assert!(off < 0.1 * on, "{off} {on}");
         // A flat window: no edge anywhere.
         let flat = vec![90u8; 3 * 64 * 64];
-        assert_eq!(edge_support(&mask, &flat, 64, &mut Vec::new()), Some(0.0));
+        assert_eq!(
+            edge_support(&mask, &flat, 64, &mut EdgeScratch::default()),
+            Some(0.0)
+        );
         // Too little outline (one pixel's is the 3x3 around it) or window.
         let (_, tiny) = square(64, (16, 48), (30, 31));
-        assert_eq!(edge_support(&tiny, &rgb, 64, &mut Vec::new()), None);
-        assert_eq!(edge_support(&[1; 4], &[0; 12], 2, &mut Vec::new()), None);
+        assert_eq!(
+            edge_support(&tiny, &rgb, 64, &mut EdgeScratch::default()),
+            None
+        );
+        assert_eq!(
+            edge_support(&[1; 4], &[0; 12], 2, &mut EdgeScratch::default()),
+            None
+        );
         // Half the contrast: a ratio, so about the same (the 1 added to the
         // window's mean gradient makes it a little lower).
         let bright: Vec<u8> = rgb.iter().map(|&x| x / 2 + 100).collect();
-        let half = edge_support(&mask, &bright, 64, &mut Vec::new()).unwrap();
+        let half = edge_support(&mask, &bright, 64, &mut EdgeScratch::default()).unwrap();
         assert!(half > 10.0 && half < on, "{half} {on}");
     }
 
