@@ -34,7 +34,8 @@ pub struct StageTimesMs {
     pub classifier: f64,
     /// Window resampling and the corner net.
     pub corners: f64,
-    /// EPnP with refinement.
+    /// EPnP with refinement, the depth step and the contour alignment
+    /// ([`crate::StageTimings::pnp_s`]).
     pub pnp: f64,
     /// Rendering and scoring candidate poses (several candidates only).
     #[serde(default)]

@@ -156,7 +156,9 @@ pub struct Estimate {
     pub pose: ObjToCam,
     /// The 8 box corners \[px\] the pose was solved from (after un-mirroring).
     pub corners_px: Corners2,
-    /// Reprojection RMSE of the corners under the pose \[px\].
+    /// Reprojection RMSE of the corners under the pose EPnP (and any
+    /// refinement) gave them, before the depth step and the contour
+    /// alignment move it \[px\].
     pub reprojection_rmse_px: f64,
     /// Detection confidence: the mean fine-mask probability over the
     /// object's component (0–1).
@@ -485,7 +487,7 @@ impl Bb8 {
     /// [`RECOMMENDED_ALIGN_ROUNDS`] for a set with every object's mesh (the
     /// contour alignment renders it), 0 (the paper's method) otherwise. On
     /// the twelve held-out synthetic LM-O columns with the shipped set it
-    /// raised the mean AR_MSPD from 0.4786 to 0.5246 and every column's
+    /// raised the mean AR_MSPD from 0.4786 to 0.5241 and every column's
     /// AR_MSSD (README, "Contour alignment").
     pub fn recommended_align_rounds(&self) -> usize {
         if self.has_every_mesh() {
