@@ -61,6 +61,8 @@ pub struct AlignScratch {
     gray: Vec<f32>,
     gx: Vec<f32>,
     gy: Vec<f32>,
+    /// One row or column of the blur.
+    line: Vec<f32>,
     mask: Vec<u8>,
     vertices: Vec<VertexScratch>,
 }
@@ -81,23 +83,29 @@ pub struct Alignment {
 /// The gradient of a `size × size` grey image, smoothed: Sobel (grey levels
 /// per pixel) then [`BLUR_PASSES`] of a 5-tap binomial blur along each
 /// axis, so that an outline a few pixels off an edge still sees it.
-/// `gx`/`gy` are resized to `size²`.
-fn smoothed_gradient(gray: &[f32], size: usize, gx: &mut Vec<f32>, gy: &mut Vec<f32>) {
+/// `gx`/`gy` are resized to `size²`; `line` is the blur's buffer.
+fn smoothed_gradient(
+    gray: &[f32],
+    size: usize,
+    gx: &mut Vec<f32>,
+    gy: &mut Vec<f32>,
+    line: &mut Vec<f32>,
+) {
     sobel_field(gray, size, gx, gy);
     if size < 3 {
         return;
     }
     for _ in 0..BLUR_PASSES {
-        blur_binomial5(gx, size);
-        blur_binomial5(gy, size);
+        blur_binomial5(gx, size, line);
+        blur_binomial5(gy, size, line);
     }
 }
 
 /// In-place separable `[1, 4, 6, 4, 1] / 16` blur of a `size × size` field,
-/// clamped at the borders.
-fn blur_binomial5(f: &mut [f32], size: usize) {
+/// clamped at the borders; `line` holds one row or column (resized).
+fn blur_binomial5(f: &mut [f32], size: usize, line: &mut Vec<f32>) {
     const TAPS: [f32; 5] = [1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
-    let mut line = vec![0.0f32; size];
+    line.resize(size, 0.0);
     let last = size as isize - 1;
     let at = |i: isize| i.clamp(0, last) as usize;
     for v in 0..size {
@@ -106,7 +114,7 @@ fn blur_binomial5(f: &mut [f32], size: usize) {
                 .map(|j| TAPS[j] * f[v * size + at(u as isize + j as isize - 2)])
                 .sum();
         }
-        f[v * size..(v + 1) * size].copy_from_slice(&line);
+        f[v * size..(v + 1) * size].copy_from_slice(line);
     }
     for u in 0..size {
         for (v, out) in line.iter_mut().enumerate() {
@@ -193,7 +201,7 @@ pub fn align_contour(
         &mut sc.rgb,
     )?;
     gray_levels(&sc.rgb, &mut sc.gray);
-    smoothed_gradient(&sc.gray, size, &mut sc.gx, &mut sc.gy);
+    smoothed_gradient(&sc.gray, size, &mut sc.gx, &mut sc.gy, &mut sc.line);
     sc.mask.resize(size * size, 0);
     sc.vertices
         .resize(mesh.positions_mm().len(), VertexScratch::default());
@@ -395,7 +403,7 @@ mod tests {
             .map(|i| if i % size < 8 { 20.0 } else { 180.0 })
             .collect();
         let (mut gx, mut gy) = (Vec::new(), Vec::new());
-        smoothed_gradient(&gray, size, &mut gx, &mut gy);
+        smoothed_gradient(&gray, size, &mut gx, &mut gy, &mut Vec::new());
         let mask_left_of =
             |c: usize| -> Vec<u8> { (0..size * size).map(|i| u8::from(i % size < c)).collect() };
         let on = outline_support(&mask_left_of(8), &gx, &gy, size).unwrap();
@@ -412,11 +420,11 @@ mod tests {
     #[test]
     fn blur_keeps_a_constant_and_spreads_a_spike() {
         let mut flat = vec![3.0f32; 25];
-        blur_binomial5(&mut flat, 5);
+        blur_binomial5(&mut flat, 5, &mut Vec::new());
         assert!(flat.iter().all(|&x| (x - 3.0).abs() < 1e-6));
         let mut spike = vec![0.0f32; 81];
         spike[4 * 9 + 4] = 256.0;
-        blur_binomial5(&mut spike, 9);
+        blur_binomial5(&mut spike, 9, &mut Vec::new());
         assert!((spike[4 * 9 + 4] - 36.0).abs() < 1e-4);
         assert!((spike[4 * 9 + 5] - 24.0).abs() < 1e-4);
         assert!((spike[3 * 9 + 5] - 16.0).abs() < 1e-4);
