@@ -118,6 +118,7 @@ fn run(o: &Options) -> Result<(), String> {
                     range_choice: net.recommended_range_choice(),
                     window_scales: net.recommended_window_scales(),
                     align_rounds: net.recommended_align_rounds(),
+                    aligned_hypotheses: net.recommended_aligned_hypotheses(),
                     ..EstimateOptions::default()
                 },
             )

@@ -258,6 +258,16 @@ pub struct EstimateOptions {
     /// ([`crate::align::align_contour`]). Needs the object's mesh. Not in the
     /// paper.
     pub align_rounds: usize,
+    /// How many of the chosen location's hypotheses (its window scales and,
+    /// with [`RangeChoice::Verifier`], mirrorings; the candidate verifier's
+    /// most probable first) are finished (refined, the depth step, aligned)
+    /// when `align_rounds` > 0: the one whose aligned outline is best
+    /// supported by the image's edges
+    /// ([`crate::align::Alignment::support_after`]) is kept, the most probable
+    /// on a tie or when none could be aligned. 1 to [`MAX_WINDOW_SCALES`] × 2;
+    /// default 1: only the most probable, as the verifier chose it. More
+    /// than the location has is all of them. Not in the paper.
+    pub aligned_hypotheses: usize,
 }
 
 impl Default for EstimateOptions {
@@ -276,6 +286,7 @@ impl Default for EstimateOptions {
             coarse_threshold: None,
             split_levels: None,
             align_rounds: 0,
+            aligned_hypotheses: 1,
         }
     }
 }
@@ -284,6 +295,16 @@ impl Default for EstimateOptions {
 /// with its objects' meshes: on the held-out synthetic tuning frames 24
 /// scored above 8 and 16, and 32 no better (training log "Session 25").
 pub const RECOMMENDED_ALIGN_ROUNDS: usize = 24;
+
+/// Hypotheses of the chosen location that [`Bb8::recommended_aligned_hypotheses`]
+/// gives a set with a verifier and its objects' meshes: on the held-out
+/// synthetic tuning frames 3 scored above 2, 4 and 6 (training log
+/// "Session 26").
+pub const RECOMMENDED_ALIGNED_HYPOTHESES: usize = 3;
+
+/// Most hypotheses of one location: every window scale, both mirrorings
+/// ([`EstimateOptions::aligned_hypotheses`]).
+pub const MAX_ALIGNED_HYPOTHESES: usize = 2 * MAX_WINDOW_SCALES;
 
 /// Most re-centring passes ([`EstimateOptions::recentre_passes`]).
 pub const MAX_RECENTRE_PASSES: usize = 4;
@@ -295,6 +316,34 @@ fn at_most(n: usize, max: usize, what: &str) -> Result<()> {
         return Err(Error::input(format!("{n} {what} asked; at most {max}")));
     }
     Ok(())
+}
+
+/// An error unless `opts.aligned_hypotheses` is 1 to
+/// [`MAX_ALIGNED_HYPOTHESES`], and 1 without alignment rounds (with none,
+/// nothing tells the hypotheses apart).
+fn check_aligned_hypotheses(opts: &EstimateOptions) -> Result<()> {
+    let n = opts.aligned_hypotheses;
+    if !(1..=MAX_ALIGNED_HYPOTHESES).contains(&n) {
+        return Err(Error::input(format!(
+            "{n} aligned hypotheses asked; 1 to {MAX_ALIGNED_HYPOTHESES} are allowed"
+        )));
+    }
+    if n > 1 && opts.align_rounds == 0 {
+        return Err(Error::input(format!(
+            "{n} aligned hypotheses asked without alignment rounds: the hypotheses are told \
+             apart by their aligned outlines, so alignment rounds (at least 1) are needed"
+        )));
+    }
+    Ok(())
+}
+
+/// Runners-up a chosen location keeps for [`EstimateOptions::aligned_hypotheses`].
+fn runners_up_kept(opts: &EstimateOptions) -> usize {
+    if opts.align_rounds > 0 {
+        opts.aligned_hypotheses.saturating_sub(1)
+    } else {
+        0
+    }
 }
 
 /// The error for an option that needs the set's candidate verifier.
@@ -497,6 +546,20 @@ impl Bb8 {
         }
     }
 
+    /// [`RECOMMENDED_ALIGNED_HYPOTHESES`] for a set with a candidate
+    /// verifier (which ranks a location's hypotheses) and every object's
+    /// mesh (which the alignment renders), 1 otherwise. On the twelve
+    /// held-out synthetic LM-O columns with the shipped set and 24
+    /// alignment rounds it raised the mean AR_MSPD from 0.5241 to 0.5422
+    /// (README, "Several hypotheses aligned").
+    pub fn recommended_aligned_hypotheses(&self) -> usize {
+        if self.meta.verifier.is_some() && self.has_every_mesh() {
+            RECOMMENDED_ALIGNED_HYPOTHESES
+        } else {
+            1
+        }
+    }
+
     /// Whether the set holds the mesh of every object it knows.
     fn has_every_mesh(&self) -> bool {
         self.objects
@@ -558,6 +621,7 @@ impl Bb8 {
             }
         }
         at_most(opts.align_rounds, MAX_ALIGN_ROUNDS, "alignment rounds")?;
+        check_aligned_hypotheses(opts)?;
         if opts.align_rounds > 0 {
             for &i in &wanted {
                 self.mesh_of(self.objects[i].info.obj_id, "contour alignment renders")?;
@@ -742,7 +806,9 @@ impl Bb8 {
                 .take(n)
                 .map(|(p, row)| self.solve(k, p, row))
                 .collect::<Result<Vec<_>>>()?;
-            let Some(mut s) = self.keep_most_probable(image, k, group, &mut scratch)? else {
+            let kept =
+                self.keep_most_probable(image, k, group, runners_up_kept(opts), &mut scratch)?;
+            let Some(mut s) = kept else {
                 continue;
             };
             if features && s.pose.is_some() && s.features.is_none() {
@@ -1145,6 +1211,7 @@ impl Bb8 {
             pose: None,
             features: None,
             verification: None,
+            runners_up: Vec::new(),
         };
         let [sw, sh] = self.meta.input.seg_input_wh;
         // The image size is that of the frame the window came from.
@@ -1179,19 +1246,22 @@ impl Bb8 {
             }),
             features: None,
             verification: None,
+            runners_up: Vec::new(),
         })
     }
 
     /// The hypothesis to keep among those of one location ([`Bb8::prepare`]:
     /// ranges and window scales): the only one, or the one the candidate
     /// verifier finds most probable (the first when none has a pose), with
-    /// its features, charged with every hypothesis's time. `None` for an
-    /// empty group.
+    /// its features, charged with every hypothesis's time, and holding as
+    /// its `runners_up` the next `runners_up` most probable posed ones.
+    /// `None` for an empty group.
     fn keep_most_probable(
         &self,
         image: &ImageRgb8<'_>,
         k: &Intrinsics,
         mut group: Vec<Solved>,
+        runners_up: usize,
         scratch: &mut AgreementScratch,
     ) -> Result<Option<Solved>> {
         if group.len() <= 1 {
@@ -1213,9 +1283,16 @@ impl Bb8 {
             s.features = Some(f);
         }
         let keep = most_probable(&p).unwrap_or(0);
-        let mut kept = group.swap_remove(keep);
-        for s in &group {
+        let mut rest: Vec<(Solved, Option<f64>)> = group.into_iter().zip(p).collect();
+        let (mut kept, _) = rest.remove(keep);
+        for (s, _) in &rest {
             kept.p.t.add_window_stages(&s.p.t);
+        }
+        if runners_up > 0 {
+            // Only posed ones; the stable sort keeps the scales' order on a tie.
+            rest.retain(|(s, q)| s.pose.is_some() && q.is_some());
+            rest.sort_by(|a, b| b.1.unwrap_or(0.0).total_cmp(&a.1.unwrap_or(0.0)));
+            kept.runners_up = rest.into_iter().take(runners_up).map(|(s, _)| s).collect();
         }
         Ok(Some(kept))
     }
@@ -1307,7 +1384,8 @@ impl Bb8 {
             .zip(&rows)
             .map(|(p, row)| self.solve(k, p, row))
             .collect::<Result<Vec<_>>>()?;
-        let Some(mut new) = self.keep_most_probable(image, k, group, scratch)? else {
+        let kept = self.keep_most_probable(image, k, group, runners_up_kept(opts), scratch)?;
+        let Some(mut new) = kept else {
             return Ok((s, spent));
         };
         spent.add_window_stages(&new.p.t);
@@ -1338,6 +1416,9 @@ impl Bb8 {
 
     /// The estimate of a chosen candidate: its refinement iterations (§3.4),
     /// the depth step and the contour alignment when asked, then the record.
+    /// With runners-up ([`EstimateOptions::aligned_hypotheses`]) each goes
+    /// through the same steps and the best supported aligned outline is
+    /// kept; the record's timings count every hypothesis's steps.
     fn finish(
         &self,
         image: &ImageRgb8<'_>,
@@ -1350,10 +1431,66 @@ impl Bb8 {
             mut p,
             pose,
             verification,
+            runners_up,
             ..
         } = s;
-        let mut refined =
+        let pose =
             pose.ok_or_else(|| Error::input("internal: a candidate without a pose was chosen"))?;
+        let mut t = p.t;
+        let mut best = self.finish_hypothesis(image, k, &mut p, pose, opts, align_scratch)?;
+        let mut best_range = p.range;
+        t.pnp_s += best.pnp_s;
+        let mut refine = best.refined.timings;
+        for mut r in runners_up {
+            let Some(pose) = r.pose else { continue };
+            let done = self.finish_hypothesis(image, k, &mut r.p, pose, opts, align_scratch)?;
+            t.pnp_s += done.pnp_s;
+            for (sum, x) in refine.iter_mut().zip(&done.refined.timings) {
+                sum.render_s += x.render_s;
+                sum.net_s += x.net_s;
+                sum.update_s += x.update_s;
+            }
+            let better = match (done.support, best.support) {
+                (Some(a), Some(b)) => a > b,
+                (Some(_), None) => true,
+                (None, _) => false,
+            };
+            if better {
+                best = done;
+                best_range = r.p.range;
+            }
+        }
+        t.refine_iterations = best.refined.iterations;
+        t.refine = refine;
+        let refined = best.refined;
+        Ok(Estimate {
+            obj_id: self.objects[p.i].info.obj_id,
+            pose: refined.pose,
+            corners_px: refined.corners_px,
+            reprojection_rmse_px: refined.reprojection_rmse_px,
+            score: p.loc.score,
+            center_px: p.loc.center_px,
+            box_px: p.loc.box_px,
+            range: best_range,
+            refine_updates: refined.updates,
+            candidate: p.loc.rank,
+            verification: verification.map(|v| v as f32),
+            timings: t,
+        })
+    }
+
+    /// The last steps of one hypothesis `p` with pose `refined`: its
+    /// refinement iterations, the depth step and the contour alignment,
+    /// when asked.
+    fn finish_hypothesis(
+        &self,
+        image: &ImageRgb8<'_>,
+        k: &Intrinsics,
+        p: &mut Prepared,
+        mut refined: Refined,
+        opts: &EstimateOptions,
+        align_scratch: &mut AlignScratch,
+    ) -> Result<Finished> {
         let obj = &self.objects[p.i];
         if opts.refine_iterations > 0 {
             let ctx = self.refine_ctx(obj.info.obj_id, opts.refine_kind)?;
@@ -1362,9 +1499,8 @@ impl Bb8 {
                 p.unmirror_window(image)?;
             }
             refined = ctx.run(&p.win_rgb, &p.window, k, refined, opts.refine_iterations)?;
-            p.t.refine_iterations = refined.iterations;
-            p.t.refine = refined.timings;
         }
+        let mut pnp_s = 0.0;
         if opts.box_depth != BoxDepth::Off {
             let t0 = Instant::now();
             let mesh = self.mesh_of(obj.info.obj_id, "the box depth step projects")?;
@@ -1375,8 +1511,9 @@ impl Bb8 {
                 &p.loc.soft_box_px,
                 opts.box_depth,
             )?;
-            p.t.pnp_s += t0.elapsed().as_secs_f64();
+            pnp_s += t0.elapsed().as_secs_f64();
         }
+        let mut support = None;
         if opts.align_rounds > 0 {
             let t0 = Instant::now();
             let mesh = self.mesh_of(obj.info.obj_id, "contour alignment renders")?;
@@ -1389,22 +1526,14 @@ impl Bb8 {
                 align_scratch,
             )? {
                 refined.pose = a.pose;
+                support = Some(a.support_after);
             }
-            p.t.pnp_s += t0.elapsed().as_secs_f64();
+            pnp_s += t0.elapsed().as_secs_f64();
         }
-        Ok(Estimate {
-            obj_id: obj.info.obj_id,
-            pose: refined.pose,
-            corners_px: refined.corners_px,
-            reprojection_rmse_px: refined.reprojection_rmse_px,
-            score: p.loc.score,
-            center_px: p.loc.center_px,
-            box_px: p.loc.box_px,
-            range: p.range,
-            refine_updates: refined.updates,
-            candidate: p.loc.rank,
-            verification: verification.map(|v| v as f32),
-            timings: p.t,
+        Ok(Finished {
+            refined,
+            support,
+            pnp_s,
         })
     }
 
@@ -1599,6 +1728,18 @@ struct Solved {
     pose: Option<Refined>,
     features: Option<CandidateFeatures>,
     verification: Option<f64>,
+    /// Once chosen: the location's next most probable posed hypotheses
+    /// ([`EstimateOptions::aligned_hypotheses`]), most probable first.
+    runners_up: Vec<Solved>,
+}
+
+/// One hypothesis after [`Bb8::finish_hypothesis`]: its pose, the aligned
+/// outline's support (`None` when it was not aligned) and the time its depth
+/// step and alignment took \[s\].
+struct Finished {
+    refined: Refined,
+    support: Option<f32>,
+    pnp_s: f64,
 }
 
 /// One candidate location of an object and its pose ([`Bb8::candidate_poses`]).
@@ -1780,6 +1921,7 @@ mod tests {
             pose: None,
             features: None,
             verification: Some(p),
+            runners_up: Vec::new(),
         }
     }
 

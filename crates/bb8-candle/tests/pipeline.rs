@@ -744,6 +744,122 @@ fn contour_alignment_moves_only_the_pose() {
     assert_eq!(old.recommended_align_rounds(), 0);
 }
 
+/// Several aligned hypotheses: each window scale's pose is aligned and the
+/// one whose aligned outline the image supports best is kept, which is
+/// never less supported than the most probable one's alone; 1 is the
+/// default and the recommendation without a verifier; 0, too many, and
+/// several without alignment rounds are errors.
+#[test]
+fn aligned_hypotheses_keep_the_best_supported_outline() {
+    use bb8_candle::align::{align_contour, AlignScratch};
+    use bb8_candle::pipeline::{MAX_ALIGNED_HYPOTHESES, RECOMMENDED_ALIGNED_HYPOTHESES};
+    assert_eq!(EstimateOptions::default().aligned_hypotheses, 1);
+    let net = Bb8::from_file(&fixture("valid_verifier.safetensors")).unwrap();
+    let mesh = &net.meshes()[&7];
+    let rgb = image();
+    let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
+    let scales = [0.9, 1.0, 1.1];
+    let mut changed = 0;
+    for (du, dv) in [(0.0, 0.0), (-150.0, -90.0), (120.0, 60.0), (-40.0, 150.0)] {
+        let b = known_box()[&7];
+        let moved = Box2 {
+            u_min: b.u_min + du,
+            v_min: b.v_min + dv,
+            u_max: b.u_max + du,
+            v_max: b.v_max + dv,
+        };
+        let one = EstimateOptions {
+            known_boxes: Some([(7, moved)].into()),
+            window_scales: scales.to_vec(),
+            align_rounds: 8,
+            ..Default::default()
+        };
+        let three = EstimateOptions {
+            aligned_hypotheses: 3,
+            ..one.clone()
+        };
+        let (a, c) = (
+            net.estimate(&img, &k(), &one).unwrap(),
+            net.estimate(&img, &k(), &three).unwrap(),
+        );
+        let (Some(a), Some(c)) = (a.first(), c.first()) else {
+            continue;
+        };
+        assert_eq!((a.center_px, a.box_px), (c.center_px, c.box_px));
+        // Each scale's pose, aligned on its own.
+        let aligned: Vec<_> = scales
+            .iter()
+            .filter_map(|&s| {
+                let o = EstimateOptions {
+                    window_scales: vec![s],
+                    align_rounds: 0,
+                    ..one.clone()
+                };
+                let e = net.estimate(&img, &k(), &o).unwrap();
+                let pose = e.first()?.pose;
+                align_contour(mesh, &pose, &k(), &img, 8, &mut AlignScratch::default()).unwrap()
+            })
+            .collect();
+        let support_of = |pose: &ObjToCam| {
+            aligned
+                .iter()
+                .find(|x| {
+                    // The same pose up to rounding (`angle_to` is NaN
+                    // for equal rotations).
+                    (x.pose.cam_t_obj - pose.cam_t_obj).norm() < 1e-6
+                        && (x.pose.cam_r_obj.matrix() - pose.cam_r_obj.matrix()).norm() < 1e-9
+                })
+                .map(|x| x.support_after)
+        };
+        let best = aligned
+            .iter()
+            .map(|x| x.support_after)
+            .fold(f32::MIN, f32::max);
+        let sc = support_of(&c.pose).expect("the kept pose is one scale's aligned pose");
+        assert_eq!(sc, best, "the best supported aligned pose is kept");
+        let sa = support_of(&a.pose).expect("the most probable scale's aligned pose");
+        assert!(sc >= sa);
+        changed += usize::from(c.pose != a.pose);
+        assert_eq!(
+            net.estimate(&img, &k(), &three).unwrap()[0].pose,
+            c.pose,
+            "deterministic"
+        );
+    }
+    assert!(
+        changed >= 1,
+        "the most probable hypothesis always won: the test checks little"
+    );
+    let boxes = EstimateOptions {
+        known_boxes: Some(known_box()),
+        window_scales: scales.to_vec(),
+        align_rounds: 8,
+        ..Default::default()
+    };
+    for (n, rounds, needle) in [
+        (0, 8, "0 aligned hypotheses asked; 1 to"),
+        (
+            MAX_ALIGNED_HYPOTHESES + 1,
+            8,
+            "aligned hypotheses asked; 1 to",
+        ),
+        (3, 0, "without alignment rounds"),
+    ] {
+        let o = EstimateOptions {
+            aligned_hypotheses: n,
+            align_rounds: rounds,
+            ..boxes.clone()
+        };
+        let err = net.estimate(&img, &k(), &o).unwrap_err().to_string();
+        assert!(err.contains(needle), "{err}");
+    }
+    assert_eq!(
+        net.recommended_aligned_hypotheses(),
+        RECOMMENDED_ALIGNED_HYPOTHESES
+    );
+    assert_eq!(bb8().recommended_aligned_hypotheses(), 1);
+}
+
 /// The coarse threshold: `None` is the set's own `tau_coarse`; another value
 /// changes the components the candidates come from; 1 keeps no cell (the threshold is strict), so nothing is found;
 /// values outside 0–1 are errors.

@@ -21,7 +21,7 @@ use std::time::Instant;
 
 use bb8_candle::align::MAX_ALIGN_ROUNDS;
 use bb8_candle::json::{EstimateRecord, ImageRecord};
-use bb8_candle::pipeline::{MAX_CANDIDATES, MAX_RECENTRE_PASSES};
+use bb8_candle::pipeline::{MAX_ALIGNED_HYPOTHESES, MAX_CANDIDATES, MAX_RECENTRE_PASSES};
 use bb8_candle::refine::MAX_REFINE_ITERATIONS;
 use bb8_candle::weights::MAX_SPLIT_LEVELS;
 use bb8_candle::{Bb8, Estimate, EstimateOptions, ImageRgb8};
@@ -163,6 +163,13 @@ pub struct EstimateArgs {
     #[arg(long, value_name = "N",
           value_parser = clap::value_parser!(u16).range(0..=MAX_ALIGN_ROUNDS as i64))]
     align_rounds: Option<u16>,
+    /// Hypotheses of each chosen location to align, 1 to 10 (not in the paper): its window scales
+    /// and mirrorings, the verifier's most probable first, each refined, depth-stepped and aligned;
+    /// the one whose outline the image's edges follow best is kept. Needs alignment rounds.
+    /// Default: 3 for a set with a verifier when aligning, else 1
+    #[arg(long, value_name = "N",
+          value_parser = clap::value_parser!(u16).range(1..=MAX_ALIGNED_HYPOTHESES as i64))]
+    aligned_hypotheses: Option<u16>,
 }
 
 impl EstimateArgs {
@@ -170,6 +177,9 @@ impl EstimateArgs {
     /// (or the set's recommendations), the place rule, the refinement and
     /// the window scales asked.
     pub fn apply(&self, net: &Bb8, base: EstimateOptions) -> EstimateOptions {
+        let align_rounds = self
+            .align_rounds
+            .map_or_else(|| net.recommended_align_rounds(), usize::from);
         EstimateOptions {
             candidates: self
                 .n
@@ -190,9 +200,12 @@ impl EstimateArgs {
             recentre_passes: usize::from(self.recentre),
             coarse_threshold: self.coarse_threshold,
             split_levels: self.split_levels,
-            align_rounds: self
-                .align_rounds
-                .map_or_else(|| net.recommended_align_rounds(), usize::from),
+            align_rounds,
+            aligned_hypotheses: match self.aligned_hypotheses {
+                Some(n) => usize::from(n),
+                None if align_rounds > 0 => net.recommended_aligned_hypotheses(),
+                None => 1,
+            },
             ..base
         }
     }

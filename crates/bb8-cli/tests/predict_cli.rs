@@ -192,12 +192,22 @@ fn the_depth_step_moves_estimates_only_nearer_along_their_line_of_sight() {
         run(&["--range-choice", "verifier", "--align-rounds", "0"]),
         cover
     );
-    // And 24 rounds of contour alignment after it, which move the poses.
+    // And 24 rounds of contour alignment after it, of three hypotheses of
+    // each place, which move the poses.
     let aligned = run(&[]);
     assert_eq!(
         aligned,
-        run(&["--box-depth", "cover", "--align-rounds", "24"])
+        run(&[
+            "--box-depth",
+            "cover",
+            "--align-rounds",
+            "24",
+            "--aligned-hypotheses",
+            "3"
+        ])
     );
+    let one_aligned = run(&["--aligned-hypotheses", "1"]);
+    assert_eq!(one_aligned.len(), aligned.len());
     assert_eq!(aligned.len(), cover.len());
     assert_ne!(aligned, cover);
     assert!(!off.is_empty());
@@ -619,6 +629,29 @@ fn bad_inputs_are_one_line_errors() {
         (
             [&no_mesh[..], &["--recentre", "1", "--json", j]].concat(),
             "re-centring projects",
+        ),
+        (
+            [&good[..], &["--aligned-hypotheses", "0"]].concat(),
+            "--aligned-hypotheses",
+        ),
+        (
+            [&good[..], &["--aligned-hypotheses", "11"]].concat(),
+            "--aligned-hypotheses",
+        ),
+        (
+            [
+                &no_refiners[..],
+                &[
+                    "--aligned-hypotheses",
+                    "3",
+                    "--align-rounds",
+                    "0",
+                    "--json",
+                    j,
+                ],
+            ]
+            .concat(),
+            "3 aligned hypotheses asked without alignment rounds",
         ),
     ] {
         fails(&dir, &args, needle, &keep);
