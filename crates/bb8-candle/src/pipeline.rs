@@ -112,9 +112,12 @@ pub struct StageTimings {
     /// Rendering candidate poses and scoring them for the verifier (zero
     /// with one candidate).
     pub verify_s: f64,
-    /// Refinement iterations run (§3.4).
+    /// Refinement iterations run (§3.4), on the kept hypothesis when
+    /// several were aligned ([`EstimateOptions::aligned_hypotheses`]).
     pub refine_iterations: usize,
-    /// Each refinement iteration; entries past `refine_iterations` are zero.
+    /// Each refinement iteration (summed over the aligned hypotheses when
+    /// there are several); entries past the most iterations any of them ran
+    /// are zero.
     pub refine: [RefineTiming; MAX_REFINE_ITERATIONS],
 }
 
@@ -131,8 +134,7 @@ impl StageTimings {
             + self.refine_s()
     }
 
-    /// Refinement, all iterations together \[s\] (entries past
-    /// `refine_iterations` are zero).
+    /// Refinement, all iterations (of every aligned hypothesis) together \[s\].
     pub fn refine_s(&self) -> f64 {
         self.refine.iter().map(RefineTiming::total_s).sum()
     }
@@ -264,9 +266,10 @@ pub struct EstimateOptions {
     /// when `align_rounds` > 0: the one whose aligned outline is best
     /// supported by the image's edges
     /// ([`crate::align::Alignment::support_after`]) is kept, the most probable
-    /// on a tie or when none could be aligned. 1 to [`MAX_WINDOW_SCALES`] × 2;
+    /// on a tie or when none could be aligned. 1 to [`MAX_ALIGNED_HYPOTHESES`];
     /// default 1: only the most probable, as the verifier chose it. More
-    /// than the location has is all of them. Not in the paper.
+    /// than the location has is all of them. Several need `align_rounds` >
+    /// 0. Not in the paper.
     pub aligned_hypotheses: usize,
 }
 
