@@ -35,6 +35,21 @@ fn known_box() -> BTreeMap<u32, Box2> {
     .into()
 }
 
+/// [`known_box`] moved by `(du, dv)` px.
+fn known_box_moved(du: f64, dv: f64) -> BTreeMap<u32, Box2> {
+    let b = known_box()[&7];
+    [(
+        7,
+        Box2 {
+            u_min: b.u_min + du,
+            v_min: b.v_min + dv,
+            u_max: b.u_max + du,
+            v_max: b.v_max + dv,
+        },
+    )]
+    .into()
+}
+
 fn image() -> Vec<u8> {
     (0..640 * 480 * 3u64)
         .map(|i| ((i * 7919) % 251) as u8)
@@ -447,17 +462,7 @@ fn the_verifier_range_choice_keeps_the_more_probable_mirroring() {
     let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
     let mut compared = 0;
     for (du, dv) in [(0.0, 0.0), (-150.0, -90.0), (120.0, 60.0), (-40.0, 150.0)] {
-        let b = known_box()[&7];
-        let boxes: BTreeMap<u32, Box2> = [(
-            7,
-            Box2 {
-                u_min: b.u_min + du,
-                v_min: b.v_min + dv,
-                u_max: b.u_max + du,
-                v_max: b.v_max + dv,
-            },
-        )]
-        .into();
+        let boxes = known_box_moved(du, dv);
         let cls = EstimateOptions {
             known_boxes: Some(boxes),
             ..Default::default()
@@ -522,20 +527,8 @@ fn window_scales_keep_the_most_probable_window() {
         (-40.0, 150.0),
         (60.0, -120.0),
     ] {
-        let b = known_box()[&7];
         let one = EstimateOptions {
-            known_boxes: Some(
-                [(
-                    7,
-                    Box2 {
-                        u_min: b.u_min + du,
-                        v_min: b.v_min + dv,
-                        u_max: b.u_max + du,
-                        v_max: b.v_max + dv,
-                    },
-                )]
-                .into(),
-            ),
+            known_boxes: Some(known_box_moved(du, dv)),
             ..Default::default()
         };
         assert_eq!(one.window_scales, vec![1.0]);
@@ -761,15 +754,8 @@ fn aligned_hypotheses_keep_the_best_supported_outline() {
     let scales = [0.9, 1.0, 1.1];
     let mut changed = 0;
     for (du, dv) in [(0.0, 0.0), (-150.0, -90.0), (120.0, 60.0), (-40.0, 150.0)] {
-        let b = known_box()[&7];
-        let moved = Box2 {
-            u_min: b.u_min + du,
-            v_min: b.v_min + dv,
-            u_max: b.u_max + du,
-            v_max: b.v_max + dv,
-        };
         let one = EstimateOptions {
-            known_boxes: Some([(7, moved)].into()),
+            known_boxes: Some(known_box_moved(du, dv)),
             window_scales: scales.to_vec(),
             align_rounds: 8,
             ..Default::default()
