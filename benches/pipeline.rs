@@ -22,7 +22,13 @@
 //!   range classifiers for the eggbox and the glue), without refinement;
 //! - `pipeline/single_object_4_candidates_640x480`: the ape set with a
 //!   candidate verifier on a frame of 4 ape squares, 4 candidates: 4 fine
-//!   stages, windows and EPnP solves, 4 renders for the verifier features.
+//!   stages, windows and EPnP solves, 4 renders for the verifier features;
+//! - `pipeline/single_object_recommended_640x480`: the same frame with every
+//!   option the CLI defaults to for a set with a verifier and its meshes
+//!   (`Bb8::recommended_*`: 4 candidates, 3 window scales, the depth step,
+//!   24 alignment rounds of 3 hypotheses); the planted squares are not the
+//!   ape's silhouette, so the alignment's path, not its cost per round, is
+//!   unlike a real frame's.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod bench_weights;
@@ -206,6 +212,26 @@ fn bench_pipeline(c: &mut Criterion) {
     g.bench_function(
         BenchmarkId::new("single_object_4_candidates_640x480", &t),
         |b| b.iter(|| black_box(ape_v.estimate(&img4, &k, &four).unwrap())),
+    );
+    let recommended = EstimateOptions {
+        candidates: ape_v.recommended_candidates(),
+        box_depth: ape_v.recommended_box_depth(),
+        range_choice: ape_v.recommended_range_choice(),
+        window_scales: ape_v.recommended_window_scales(),
+        align_rounds: ape_v.recommended_align_rounds(),
+        aligned_hypotheses: ape_v.recommended_aligned_hypotheses(),
+        ..EstimateOptions::default()
+    };
+    assert_eq!(recommended.aligned_hypotheses, 3);
+    let e = ape_v.estimate(&img4, &k, &recommended).unwrap();
+    assert_eq!(e.len(), 1, "the recommended options must pose the ape");
+    eprintln!(
+        "recommended options: pnp stage (depth step, 3 alignments) {:.2} ms",
+        e[0].timings.pnp_s * 1e3
+    );
+    g.bench_function(
+        BenchmarkId::new("single_object_recommended_640x480", &t),
+        |b| b.iter(|| black_box(ape_v.estimate(&img4, &k, &recommended).unwrap())),
     );
     g.finish();
 }
