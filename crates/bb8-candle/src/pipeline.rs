@@ -1441,7 +1441,6 @@ impl Bb8 {
             pose.ok_or_else(|| Error::input("internal: a candidate without a pose was chosen"))?;
         let mut t = p.t;
         let mut best = self.finish_hypothesis(image, k, &mut p, pose, opts, align_scratch)?;
-        let mut best_range = p.range;
         t.pnp_s += best.pnp_s;
         let mut refine = best.refined.timings;
         for mut r in runners_up {
@@ -1460,7 +1459,6 @@ impl Bb8 {
             };
             if better {
                 best = done;
-                best_range = r.p.range;
             }
         }
         t.refine_iterations = best.refined.iterations;
@@ -1474,7 +1472,7 @@ impl Bb8 {
             score: p.loc.score,
             center_px: p.loc.center_px,
             box_px: p.loc.box_px,
-            range: best_range,
+            range: best.range,
             refine_updates: refined.updates,
             candidate: p.loc.rank,
             verification: verification.map(|v| v as f32),
@@ -1535,6 +1533,7 @@ impl Bb8 {
         }
         Ok(Finished {
             refined,
+            range: p.range,
             support,
             pnp_s,
         })
@@ -1736,11 +1735,12 @@ struct Solved {
     runners_up: Vec<Solved>,
 }
 
-/// One hypothesis after [`Bb8::finish_hypothesis`]: its pose, the aligned
+/// One hypothesis after [`Bb8::finish_hypothesis`]: its pose and range, the aligned
 /// outline's support (`None` when it was not aligned) and the time its depth
 /// step and alignment took \[s\].
 struct Finished {
     refined: Refined,
+    range: Option<PoseRange>,
     support: Option<f32>,
     pnp_s: f64,
 }
