@@ -15,7 +15,7 @@ use std::time::Instant;
 
 use bb8_candle::{Bb8, EstimateOptions, ImageRgb8};
 use bb8_core::{Box2, Intrinsics};
-use bb8_data::bop::Scene;
+use bb8_data::bop::{ModelSet, Scene};
 use bb8_data::{BopDataset, BopEstimate};
 use bb8_eval::EvalConfig;
 use clap::Args;
@@ -102,6 +102,7 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<(), CliError> {
             args.weights.display()
         )));
     }
+    check_eval_models(&ds, &per_image)?;
     let wanted_overlays = overlay_images(args, &per_image)?;
     let run = estimate_all(
         &net,
@@ -126,7 +127,10 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<(), CliError> {
         curve_add_thresholds_diameter_fraction: eval_report::add_curve_thresholds(),
         ..EvalConfig::default()
     };
-    let (report, read_back) = score::evaluate(&score_args, config)?;
+    let (report, read_back) = score::evaluate(&score_args, config).inspect_err(|_| {
+        // A CSV without its scores is a half-finished run: leave nothing.
+        let _ = std::fs::remove_file(&args.out);
+    })?;
 
     let mut text = format!(
         "{} estimates for {} images written to {}\n\n",
@@ -249,6 +253,33 @@ pub(crate) fn visible_boxes(scene: &Scene, im_id: u32, objs: &[u32]) -> BTreeMap
         }
     }
     best.into_iter().map(|(id, (_, b))| (id, b)).collect()
+}
+
+/// The scorer's inputs for the evaluated objects (`models_eval/models_info.json`
+/// and each object's mesh there), checked before the estimation, so that a
+/// dataset the scorer cannot use fails at once and no results CSV is left.
+fn check_eval_models(
+    ds: &BopDataset,
+    per_image: &BTreeMap<(u32, u32), Vec<u32>>,
+) -> Result<(), CliError> {
+    let info = ds.models_info(ModelSet::ModelsEval)?;
+    let objects: BTreeSet<u32> = per_image.values().flatten().copied().collect();
+    for obj_id in objects {
+        let path = ds.model_path(ModelSet::ModelsEval, obj_id);
+        if !info.contains_key(&obj_id) {
+            return Err(CliError::input(format!(
+                "{}: object {obj_id} is not in it, and the scorer needs its diameter and symmetries",
+                ds.models_info_path(ModelSet::ModelsEval).display()
+            )));
+        }
+        if !path.is_file() {
+            return Err(CliError::input(format!(
+                "{}: no such file (the scorer's mesh of object {obj_id})",
+                path.display()
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// The target objects of each image `(scene_id, im_id)` of `targets`, only

@@ -290,5 +290,34 @@ fn eval_csv_scores_the_same_with_bb8_score_and_writes_report_plot_overlays() {
     assert_eq!(rows(&csv3), 3);
     let kb_out = String::from_utf8_lossy(&kb.stdout);
     assert!(kb_out.contains("not a BOP result"), "{kb_out}");
+
+    // A dataset the scorer cannot use (no models_eval/, or an object missing
+    // from its models_info.json): a one-line error before the estimation, and
+    // no results CSV.
+    let csv4 = dir.join("r4.csv");
+    let eval4 = |what: &str| {
+        let o = Command::new(env!("CARGO_BIN_EXE_bb8"))
+            .args(["eval", "--dataset", s(&ds), "--weights", s(&w), "--out"])
+            .arg(&csv4)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(1), "{what}");
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert_eq!(err.lines().count(), 1, "{what}: {err}");
+        assert!(!csv4.exists(), "{what}");
+        err
+    };
+    let models = ds.join("models_eval");
+    let away = ds.join("models_eval_away");
+    std::fs::rename(&models, &away).unwrap();
+    let err = eval4("no models_eval");
+    assert!(err.contains("models_info.json"), "{err}");
+    std::fs::rename(&away, &models).unwrap();
+    let info = models.join("models_info.json");
+    let kept = std::fs::read_to_string(&info).unwrap();
+    std::fs::write(&info, "{}").unwrap();
+    let err = eval4("no entry for the ape");
+    assert!(err.contains("object 1 is not in it"), "{err}");
+    std::fs::write(&info, kept).unwrap();
     std::fs::remove_dir_all(&dir).unwrap();
 }
