@@ -31,6 +31,7 @@
 
 pub mod align;
 pub mod error;
+pub mod grades;
 mod gradient;
 pub mod json;
 pub mod mesh;

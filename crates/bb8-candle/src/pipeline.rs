@@ -33,9 +33,14 @@ use bb8_core::{
 use candle_core::{Device, Module, Tensor};
 
 use crate::align::{align_contour, AlignScratch, MAX_ALIGN_ROUNDS};
+use crate::grades::{check_colour_grades, ColourGrade};
+#[cfg(doc)]
+use crate::grades::{COLOUR_GRADE_GAIN_RANGE, MAX_COLOUR_GRADES};
 use crate::mesh::ObjectMesh;
 use crate::nets::{SegNet, WindowNet};
-use crate::preprocess::{resize_to_tensor, rgb8_to_planes, rgb8_to_tensor, ImageRgb8};
+use crate::preprocess::{
+    graded_tensor, resize_to_tensor, rgb8_to_planes, rgb8_to_tensor, ImageRgb8,
+};
 use crate::range_choice::{best_range, most_probable, ranges_with_mirroring, RangeChoice};
 use crate::refine::{
     RefineCtx, RefineKind, RefineTiming, Refined, RenderScratch, MAX_REFINE_ITERATIONS,
@@ -271,6 +276,17 @@ pub struct EstimateOptions {
     /// than the location has is all of them. Several need `align_rounds` >
     /// 0. Not in the paper.
     pub aligned_hypotheses: usize,
+    /// Colour grades of the frame for the segmentation (0 to
+    /// [`MAX_COLOUR_GRADES`]; default none, the paper): per-channel gains
+    /// `[red, green, blue]`, each within [`COLOUR_GRADE_GAIN_RANGE`]. The
+    /// coarse net also runs on each graded copy of the frame, and the copy's
+    /// components, taken as the frame's are (`candidates` per threshold),
+    /// add candidates wherever no earlier candidate's centroid lies within
+    /// [`SAME_CANDIDATE_CELLS`]; their fine stage runs on that copy. The
+    /// windows and the corner net always see the frame as it is. Needs the
+    /// set's candidate verifier, which chooses among all the candidates;
+    /// ignored with `known_boxes`. Not in the paper ([`crate::grades`]).
+    pub colour_grades: Vec<ColourGrade>,
 }
 
 impl Default for EstimateOptions {
@@ -290,6 +306,7 @@ impl Default for EstimateOptions {
             split_levels: None,
             align_rounds: 0,
             aligned_hypotheses: 1,
+            colour_grades: Vec::new(),
         }
     }
 }
@@ -395,6 +412,17 @@ pub const MAX_CANDIDATES: usize = 8;
 /// a candidate's found at a lower threshold is that candidate again
 /// ([`EstimateOptions::split_levels`]).
 pub const SAME_CANDIDATE_CELLS: f64 = 1.0;
+
+/// One frame's segmentation input for [`Bb8::locate_one`]: the normalised
+/// frame (or a graded copy), one object's coarse map over its grid, and the
+/// image the pixels refer to.
+#[derive(Clone, Copy)]
+struct LocateInput<'a> {
+    x: &'a Tensor,
+    coarse_probs: &'a [f32],
+    grid: GridSize,
+    image: &'a ImageRgb8<'a>,
+}
 
 /// Where the coarse segmentation's candidates are taken.
 #[derive(Debug, Clone, Copy)]
@@ -744,6 +772,9 @@ impl Bb8 {
             if opts.window_scales.len() > 1 {
                 return Err(no_verifier("several window scales asked"));
             }
+            if !opts.colour_grades.is_empty() {
+                return Err(no_verifier("colour grades asked"));
+            }
             // A set holds a verifier only with every object's mesh, so the
             // renders it needs are there once it is.
             let symmetric = wanted
@@ -789,7 +820,7 @@ impl Bb8 {
                     tau_coarse: tau,
                     split_levels: levels,
                 };
-                self.locate(image, wanted, candidates, &mut shared)?
+                self.locate(image, wanted, candidates, &opts.colour_grades, &mut shared)?
             }
         };
         let groups = map_objects(&located, |&(i, loc)| {
@@ -841,6 +872,7 @@ impl Bb8 {
             )));
         }
         check_window_scales(&opts.window_scales)?;
+        check_colour_grades(&opts.colour_grades)?;
         if let Some(tau) = opts.coarse_threshold {
             if !(0.0..=1.0).contains(&tau) {
                 return Err(Error::input(format!(
@@ -874,12 +906,14 @@ impl Bb8 {
     /// Coarse-to-fine segmentation of every wanted object (paper §3.1): up
     /// to `candidates.per_level` locations per object and threshold, the
     /// largest coarse component first, each with its share of the object's
-    /// fine-stage time.
+    /// fine-stage time; then those of each graded copy of the frame
+    /// ([`EstimateOptions::colour_grades`]) at places not yet taken.
     fn locate(
         &self,
         image: &ImageRgb8<'_>,
         wanted: &[usize],
         candidates: Candidates,
+        grades: &[ColourGrade],
         t: &mut StageTimings,
     ) -> Result<Vec<(usize, Located)>> {
         let [sw, sh] = self.meta.input.seg_input_wh;
@@ -887,16 +921,31 @@ impl Bb8 {
         let x = resize_to_tensor(image, sw, sh, &self.meta.input)?;
         t.resize_s = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
-        let coarse = candle_nn::ops::sigmoid(&self.coarse.forward(&x)?)?;
-        let (_, _, gh, gw) = coarse.dims4()?;
-        let coarse = coarse.squeeze(0)?.to_vec3::<f32>()?;
+        let mut frames = vec![x];
+        for &g in grades {
+            frames.push(graded_tensor(&frames[0], g, &self.meta.input)?);
+        }
+        let mut maps = Vec::with_capacity(frames.len());
+        for x in &frames {
+            let coarse = candle_nn::ops::sigmoid(&self.coarse.forward(x)?)?;
+            let (_, _, gh, gw) = coarse.dims4()?;
+            maps.push((GridSize::new(gw, gh), coarse.squeeze(0)?.to_vec3::<f32>()?));
+        }
         t.coarse_s = t1.elapsed().as_secs_f64();
-        let grid = GridSize::new(gw, gh);
-        let fine_grid = GridSize::new(gw * 2, gh * 2);
         let per_object = map_objects(wanted, |&i| {
             let t2 = Instant::now();
-            let probs: Vec<f32> = coarse[i].iter().flatten().copied().collect();
-            let mut locs = self.locate_one(&x, i, &probs, grid, fine_grid, image, candidates)?;
+            let mut seen_cells = Vec::new();
+            let mut locs = Vec::new();
+            for (x, (grid, coarse)) in frames.iter().zip(&maps) {
+                let probs: Vec<f32> = coarse[i].iter().flatten().copied().collect();
+                let found = LocateInput {
+                    x,
+                    coarse_probs: &probs,
+                    grid: *grid,
+                    image,
+                };
+                locs.extend(self.locate_one(found, i, candidates, &mut seen_cells)?);
+            }
             let fine_s = t2.elapsed().as_secs_f64() / locs.len().max(1) as f64;
             for l in &mut locs {
                 l.fine_s = fine_s;
@@ -906,24 +955,22 @@ impl Bb8 {
         Ok(per_object.into_iter().flatten().collect())
     }
 
-    /// The locations of object `obj`: at each of the thresholds of
-    /// `candidates` (the coarse threshold, then the split levels), for each
-    /// of the `per_level` largest coarse components not already found at a
-    /// lower one, the fine net on its region and the largest fine component
-    /// under it (the coarse component itself when the fine net rejects all
-    /// of it).
-    #[allow(clippy::too_many_arguments)]
+    /// The locations of object `obj` in one frame (`input`): at each of the
+    /// thresholds of `candidates` (the coarse threshold, then the split
+    /// levels), for each of the `per_level` largest coarse components whose
+    /// centroid is not within [`SAME_CANDIDATE_CELLS`] of one in
+    /// `seen_cells` (the centroids found before, to which it adds its own),
+    /// the fine net on its region and the largest fine component under it
+    /// (the coarse component itself when the fine net rejects all of it).
     fn locate_one(
         &self,
-        x: &Tensor,
+        input: LocateInput<'_>,
         obj: usize,
-        coarse_probs: &[f32],
-        grid: GridSize,
-        fine_grid: GridSize,
-        image: &ImageRgb8<'_>,
         candidates: Candidates,
+        seen_cells: &mut Vec<Point2<f64>>,
     ) -> Result<Vec<Located>> {
         let th = self.meta.thresholds;
+        let (coarse_probs, grid) = (input.coarse_probs, input.grid);
         let n = coarse_probs.len();
         let mut mask = vec![false; n];
         // The coarse grid's labels; each fine stage labels its own grid.
@@ -932,7 +979,6 @@ impl Bb8 {
         let mut ranked = [None; MAX_CANDIDATES];
         let ranked = &mut ranked[..candidates.per_level.min(MAX_CANDIDATES)];
         let mut out = Vec::with_capacity(ranked.len());
-        let mut centroids_cells: Vec<Point2<f64>> = Vec::with_capacity(ranked.len());
         for tau in split_thresholds(candidates.tau_coarse, candidates.split_levels) {
             threshold(coarse_probs, grid, f64::from(tau), &mut mask)?;
             let found = largest_components(
@@ -947,42 +993,37 @@ impl Bb8 {
                 if (c.cell_count as u32) < th.min_coarse_cells {
                     break;
                 }
-                let seen = centroids_cells
+                let seen = seen_cells
                     .iter()
                     .any(|p| (p - c.centroid_cells).norm() <= SAME_CANDIDATE_CELLS);
                 if seen {
                     continue;
                 }
-                centroids_cells.push(c.centroid_cells);
-                out.push(self.refine_location(
-                    x,
-                    obj,
-                    (c, &labels, coarse_probs),
-                    grid,
-                    fine_grid,
-                    image,
-                    rank,
-                )?);
+                seen_cells.push(c.centroid_cells);
+                out.push(self.refine_location(input, obj, (c, &labels), rank)?);
             }
         }
         Ok(out)
     }
 
-    /// The fine stage for coarse component `c` (labelled in `coarse_labels`,
-    /// probabilities `coarse_probs`) of object `obj`: the fine net on the
-    /// region of the component's cells plus context, thresholded under the
-    /// component's cells, and the largest fine component's centroid and box.
-    #[allow(clippy::too_many_arguments)]
+    /// The fine stage for coarse component `c` (labelled in `coarse_labels`)
+    /// of object `obj` in the frame of `input`: the fine net on the region of
+    /// the component's cells plus context, thresholded under the component's
+    /// cells, and the largest fine component's centroid and box.
     fn refine_location(
         &self,
-        x: &Tensor,
+        input: LocateInput<'_>,
         obj: usize,
-        (c, coarse_labels, coarse_probs): (&Component, &[u32], &[f32]),
-        grid: GridSize,
-        fine_grid: GridSize,
-        image: &ImageRgb8<'_>,
+        (c, coarse_labels): (&Component, &[u32]),
         rank: usize,
     ) -> Result<Located> {
+        let LocateInput {
+            x,
+            coarse_probs,
+            grid,
+            image,
+        } = input;
+        let fine_grid = GridSize::new(grid.width * 2, grid.height * 2);
         let th = self.meta.thresholds;
         let b = c.box_cells;
         let (sw, sh) = (grid.width * COARSE_CELL_PX, grid.height * COARSE_CELL_PX);

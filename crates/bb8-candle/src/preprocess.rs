@@ -169,6 +169,28 @@ fn planes_to_f32(bytes: &[u8], n: usize, spec: &InputSpec) -> Vec<f32> {
     out
 }
 
+/// The normalised planar tensor `x` of a frame (`(1, 3, h, w)`, as
+/// [`resize_to_tensor`] gives it) graded per channel: each byte times its
+/// channel's gain in `grade` (`[red, green, blue]`), capped at 255
+/// ([`crate::grades`]).
+pub fn graded_tensor(x: &Tensor, grade: [f32; 3], spec: &InputSpec) -> Result<Tensor> {
+    let (a, b) = normalisation(spec);
+    let dims = x.dims4()?;
+    if dims.0 != 1 || dims.1 != 3 {
+        return Err(Error::input(format!(
+            "a graded frame needs a (1, 3, h, w) tensor, not {dims:?}"
+        )));
+    }
+    let n = dims.2 * dims.3;
+    let mut v = x.flatten_all()?.to_vec1::<f32>()?;
+    for ((plane, gain), (a, b)) in v.chunks_exact_mut(n).zip(grade).zip(a.into_iter().zip(b)) {
+        for o in plane {
+            *o = ((*o - b) / a * gain).clamp(0.0, 255.0) * a + b;
+        }
+    }
+    Ok(Tensor::from_vec(v, dims, &Device::Cpu)?)
+}
+
 /// Per channel `(a, b)` of the input normalisation `x = byte · a + b`
 /// (`a = 1 / (255 σ)`, `b = −μ / σ`).
 #[inline(always)]
@@ -202,6 +224,37 @@ mod tests {
         assert!((v[0] - (-2.0)).abs() < 1e-6);
         assert!((v[2] - (128.0 / 255.0 - 0.5) / 0.25).abs() < 1e-6);
         assert!((v[4] - 2.0).abs() < 1e-6);
+    }
+
+    /// A graded frame is the frame of the graded bytes, capped at 255, and
+    /// the unit grade keeps it.
+    #[test]
+    fn graded_tensor_scales_the_bytes_per_channel() {
+        let spec = InputSpec {
+            mean_rgb: [0.4, 0.5, 0.6],
+            std_rgb: [0.2, 0.25, 0.3],
+            ..InputSpec::default()
+        };
+        let rgb = [100u8, 200, 40, 0, 255, 17];
+        let x = rgb8_to_tensor(&rgb, 2, 1, &spec).unwrap();
+        let g = graded_tensor(&x, [0.5, 1.5, 1.0], &spec).unwrap();
+        let want = rgb8_to_tensor(&[50u8, 255, 40, 0, 255, 17], 2, 1, &spec).unwrap();
+        let close = |a: &Tensor, b: &Tensor| {
+            let (a, b) = (
+                a.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+                b.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+            );
+            a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-5)
+        };
+        assert_eq!(g.dims(), x.dims());
+        assert!(close(&g, &want));
+        assert!(close(&graded_tensor(&x, [1.0; 3], &spec).unwrap(), &x));
+        assert!(!close(
+            &graded_tensor(&x, [1.0, 1.1, 1.0], &spec).unwrap(),
+            &x
+        ));
+        let flat = x.flatten_all().unwrap();
+        assert!(graded_tensor(&flat.reshape((1, 6, 1, 1)).unwrap(), [1.0; 3], &spec).is_err());
     }
 
     /// The dispatched resize (wider SIMD on this CPU where it has it) gives

@@ -936,3 +936,80 @@ fn split_levels_add_the_components_a_higher_threshold_separates() {
         .to_string();
     assert!(err.contains("5 split levels asked; at most 4"), "{err}");
 }
+
+/// Colour grades add the candidates of graded copies of the frame after the
+/// frame's own, at places those have not taken, and the verifier chooses
+/// among all of them; the unit grade adds nothing, known boxes ignore the
+/// grades, and bad grades or a set without a verifier are errors.
+#[test]
+fn colour_grades_add_the_candidates_of_graded_frames() {
+    let net = Bb8::from_file(&fixture("valid_verifier.safetensors")).unwrap();
+    let v = net.verifier().unwrap().clone();
+    let rgb = image();
+    let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
+    assert!(EstimateOptions::default().colour_grades.is_empty());
+    let with = |grades: &[[f32; 3]]| EstimateOptions {
+        candidates: 4,
+        colour_grades: grades.to_vec(),
+        ..Default::default()
+    };
+    let key = |c: &bb8_candle::pipeline::CandidatePose| (c.rank, c.center_px, c.pose);
+    let poses = |grades: &[[f32; 3]]| net.candidate_poses(&img, &k(), &with(grades)).unwrap();
+    let base: Vec<_> = poses(&[]).iter().map(key).collect();
+    assert!(!base.is_empty());
+    let unit: Vec<_> = poses(&[[1.0; 3]]).iter().map(key).collect();
+    assert_eq!(unit, base, "the unit grade finds the frame's places again");
+    let grades = [[0.5, 2.0, 0.5], [2.0, 0.5, 2.0]];
+    let graded = poses(&grades);
+    let all: Vec<_> = graded.iter().map(key).collect();
+    assert!(all.len() > base.len(), "{all:?}");
+    assert_eq!(all[..base.len()], base[..]);
+    for (i, c) in all.iter().enumerate().skip(base.len()) {
+        assert!(
+            all[..i].iter().all(|e| (e.1 - c.1).norm() > 1.0),
+            "a graded candidate at an earlier one's place: {c:?}"
+        );
+    }
+    // The estimate is the most probable of them all.
+    let best = graded
+        .iter()
+        .max_by(|a, b| {
+            v.probability(&a.features)
+                .total_cmp(&v.probability(&b.features))
+                .then(b.rank.cmp(&a.rank))
+        })
+        .unwrap();
+    let est = net.estimate(&img, &k(), &with(&grades)).unwrap();
+    assert_eq!(est.len(), 1);
+    assert_eq!((est[0].center_px, est[0].pose), (best.center_px, best.pose));
+    // Known boxes: no segmentation, so the grades change nothing.
+    let known = |grades: &[[f32; 3]]| EstimateOptions {
+        known_boxes: Some(known_box()),
+        ..with(grades)
+    };
+    let pose = |o: &EstimateOptions| {
+        net.estimate(&img, &k(), o)
+            .unwrap()
+            .iter()
+            .map(|e| e.pose)
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(pose(&known(&grades)), pose(&known(&[])));
+    // Errors.
+    let err = |n: &Bb8, grades: &[[f32; 3]]| {
+        n.estimate(&img, &k(), &with(grades))
+            .unwrap_err()
+            .to_string()
+    };
+    assert!(err(&net, &[[1.0; 3]; 5]).contains("5 colour grades asked; at most 4"));
+    assert!(err(&net, &[[1.0, 3.0, 1.0]]).contains("gain 3 is outside 0.5 to 2"));
+    let one = EstimateOptions {
+        candidates: 1,
+        ..with(&[[1.0, 0.9, 1.0]])
+    };
+    let plain = bb8().estimate(&img, &k(), &one).unwrap_err().to_string();
+    assert!(
+        plain.contains("colour grades asked") && plain.contains("fit-verifier"),
+        "{plain}"
+    );
+}

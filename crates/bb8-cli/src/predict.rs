@@ -20,6 +20,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use bb8_candle::align::MAX_ALIGN_ROUNDS;
+use bb8_candle::grades::{check_colour_grades, ColourGrade};
 use bb8_candle::json::{EstimateRecord, ImageRecord};
 use bb8_candle::pipeline::{MAX_ALIGNED_HYPOTHESES, MAX_CANDIDATES, MAX_RECENTRE_PASSES};
 use bb8_candle::refine::MAX_REFINE_ITERATIONS;
@@ -170,6 +171,40 @@ pub struct EstimateArgs {
     #[arg(long, value_name = "N",
           value_parser = clap::value_parser!(u16).range(1..=MAX_ALIGNED_HYPOTHESES as i64))]
     aligned_hypotheses: Option<u16>,
+    /// Colour grades of the frame for the segmentation, at most 4, or `none` (not in the paper):
+    /// each the gains R,G,B of the frame's channels, in 0.5-2, grades separated by ';' (e.g.
+    /// "1,0.9,1;1,1.1,1"). The coarse net also runs on each graded copy, and its components add
+    /// candidates where the frame's own have none; the candidate verifier chooses among them all.
+    /// Needs the set's verifier. Default: none; 1,0.9,1;1,1.1,1 is the green-magenta axis of a
+    /// white balance
+    #[arg(long, value_name = "R,G,B;...", value_parser = parse_colour_grades)]
+    colour_grades: Option<ColourGrades>,
+}
+
+/// The grades of `--colour-grades` (empty for `none`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ColourGrades(pub Vec<ColourGrade>);
+
+/// Parses `--colour-grades`: `none`, or grades `R,G,B` separated by `;`,
+/// checked as the pipeline checks them.
+pub fn parse_colour_grades(text: &str) -> Result<ColourGrades, String> {
+    if text.trim() == "none" {
+        return Ok(ColourGrades(Vec::new()));
+    }
+    let grades = text
+        .split(';')
+        .map(|one| {
+            let gains = one
+                .split(',')
+                .map(|x| x.trim().parse::<f32>())
+                .collect::<Result<Vec<f32>, _>>()
+                .map_err(|_| format!("`{one}` is not three numbers R,G,B"))?;
+            <[f32; 3]>::try_from(gains)
+                .map_err(|g| format!("`{one}` has {} gain(s); a grade is R,G,B", g.len()))
+        })
+        .collect::<Result<Vec<_>, String>>()?;
+    check_colour_grades(&grades).map_err(|e| e.to_string())?;
+    Ok(ColourGrades(grades))
 }
 
 impl EstimateArgs {
@@ -206,6 +241,7 @@ impl EstimateArgs {
                 None if align_rounds > 0 => net.recommended_aligned_hypotheses(),
                 None => 1,
             },
+            colour_grades: self.colour_grades.clone().map_or_else(Vec::new, |g| g.0),
             ..base
         }
     }

@@ -206,6 +206,10 @@ fn the_depth_step_moves_estimates_only_nearer_along_their_line_of_sight() {
             "3"
         ])
     );
+    // No colour grades by default; with them the set's verifier also
+    // chooses among the graded frames' candidates.
+    assert_eq!(run(&["--colour-grades", "none"]), aligned);
+    assert!(!run(&["--colour-grades", "1,0.9,1;1,1.1,1"]).is_empty());
     let one_aligned = run(&["--aligned-hypotheses", "1"]);
     assert_eq!(one_aligned.len(), aligned.len());
     assert_eq!(aligned.len(), cover.len());
@@ -612,6 +616,30 @@ fn bad_inputs_are_one_line_errors() {
         (
             [&no_refiners[..], &["--window-scales", "1,3", "--json", j]].concat(),
             "window scale 3 is outside 0.5 to 2",
+        ),
+        (
+            [&good[..], &["--colour-grades", "1,0.9"]].concat(),
+            "`1,0.9` has 2 gain(s); a grade is R,G,B",
+        ),
+        (
+            [&good[..], &["--colour-grades", "1,0.9,1;1,x,1"]].concat(),
+            "`1,x,1` is not three numbers R,G,B",
+        ),
+        (
+            [&good[..], &["--colour-grades", "1,3,1"]].concat(),
+            "gain 3 is outside 0.5 to 2",
+        ),
+        (
+            [
+                &good[..],
+                &["--colour-grades", "1,1,1;1,1,1;1,1,1;1,1,1;1,1,1"],
+            ]
+            .concat(),
+            "5 colour grades asked; at most 4",
+        ),
+        (
+            [&good[..], &["--colour-grades", "1,0.9,1", "--json", j]].concat(),
+            "colour grades asked, but this weights set has no candidate verifier",
         ),
         ([&good[..], &["--recentre", "5"]].concat(), "--recentre"),
         (
