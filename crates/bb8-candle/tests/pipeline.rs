@@ -56,6 +56,22 @@ fn image() -> Vec<u8> {
         .collect()
 }
 
+/// The candidate the verifier `v` finds most probable, the larger component
+/// on a tie (as the pipeline picks).
+fn most_probable<'a>(
+    v: &bb8_candle::verify::Verifier,
+    cands: &'a [bb8_candle::pipeline::CandidatePose],
+) -> &'a bb8_candle::pipeline::CandidatePose {
+    cands
+        .iter()
+        .max_by(|a, b| {
+            v.probability(&a.features)
+                .total_cmp(&v.probability(&b.features))
+                .then(b.rank.cmp(&a.rank))
+        })
+        .unwrap()
+}
+
 fn k() -> Intrinsics {
     Intrinsics::new(572.4114, 573.57043, 325.2611, 242.04899).unwrap()
 }
@@ -412,14 +428,7 @@ fn the_verifier_keeps_the_most_probable_candidate() {
     ranks.dedup();
     assert_eq!(ranks.len(), cands.len(), "one candidate per component");
     assert!(ranks.iter().all(|&r| r < 4));
-    let best = cands
-        .iter()
-        .max_by(|a, b| {
-            v.probability(&a.features)
-                .total_cmp(&v.probability(&b.features))
-                .then(b.rank.cmp(&a.rank))
-        })
-        .unwrap();
+    let best = most_probable(&v, &cands);
     let est = net.estimate(&img, &k(), &opts).unwrap();
     assert_eq!(est.len(), 1);
     let e = &est[0];
@@ -971,14 +980,7 @@ fn colour_grades_add_the_candidates_of_graded_frames() {
         );
     }
     // The estimate is the most probable of them all.
-    let best = graded
-        .iter()
-        .max_by(|a, b| {
-            v.probability(&a.features)
-                .total_cmp(&v.probability(&b.features))
-                .then(b.rank.cmp(&a.rank))
-        })
-        .unwrap();
+    let best = most_probable(&v, &graded);
     let est = net.estimate(&img, &k(), &with(&grades)).unwrap();
     assert_eq!(est.len(), 1);
     assert_eq!((est[0].center_px, est[0].pose), (best.center_px, best.pose));
