@@ -180,7 +180,8 @@ pub struct Estimate {
     pub refine_updates: usize,
     /// Which candidate location it came from: 0 for the largest coarse
     /// component (always, with one candidate or known boxes), k for the
-    /// (k+1)-th largest.
+    /// (k+1)-th largest, counted within its threshold level and, with
+    /// [`EstimateOptions::colour_grades`], within its graded copy.
     pub candidate: usize,
     /// The candidate verifier's probability (0–1) that this candidate is
     /// the object ([`crate::verify::Verifier`]), when several candidate
