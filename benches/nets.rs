@@ -72,8 +72,15 @@ fn bench_set(c: &mut Criterion, file: &std::path::Path, label: &str) {
 
 fn bench_nets(c: &mut Criterion) {
     // One object (the glue: symmetric, so the set has a classifier), every
-    // net kind including the Direct head; and the 8-object heads of LM-O.
-    let direct = [("direct", NetConfig::Window(WindowNetConfig::direct_tiny(1)))];
+    // net kind including the Direct head and the candidate verifier's net;
+    // and the 8-object heads of LM-O.
+    let direct = [
+        ("direct", NetConfig::Window(WindowNetConfig::direct_tiny(1))),
+        (
+            "verifier_net",
+            NetConfig::Window(WindowNetConfig::verifier_tiny()),
+        ),
+    ];
     let (one, _) = write_set("nets_1obj.safetensors", &[11], true, false, &direct);
     bench_set(c, &one, "1obj");
     let (eight, _) = write_set("nets_8obj.safetensors", &LMO_IDS, false, false, &[]);

@@ -35,9 +35,10 @@ mod bench_weights;
 
 use std::hint::black_box;
 
+use bb8_candle::nets::WindowNetConfig;
 use bb8_candle::preprocess::resize_to_tensor;
-use bb8_candle::verify::{Verifier, FEATURE_COUNT};
-use bb8_candle::weights::write_with_metadata;
+use bb8_candle::verify::{Verifier, FEATURE_COUNT, NET_LOGIT_INDEX};
+use bb8_candle::weights::{build_net, with_net, write_with_metadata, NetConfig, StoreDtype};
 use bb8_candle::{Bb8, EstimateOptions, ImageRgb8, RefineKind};
 use bb8_core::nalgebra::Point2;
 use bb8_core::nalgebra::{Rotation3, Vector3};
@@ -195,9 +196,13 @@ fn bench_pipeline(c: &mut Criterion) {
         })
     });
 
-    // The ape set with a verifier (its coefficients do not change the work).
+    // The ape set with a verifier (its coefficients do not change the work),
+    // without the verifier's net.
     let mut vmeta = ape.meta().clone();
-    vmeta.verifier = Some(Verifier::new([1.0; FEATURE_COUNT], 0.0, Default::default()));
+    let mut v8 = Verifier::new([1.0; FEATURE_COUNT], 0.0, Default::default());
+    v8.features.truncate(NET_LOGIT_INDEX);
+    v8.weights.truncate(NET_LOGIT_INDEX);
+    vmeta.verifier = Some(v8);
     let vpath = path.with_file_name("pipeline_ape_verifier.safetensors");
     write_with_metadata(&std::fs::read(&path).unwrap(), &vmeta, &vpath).unwrap();
     let ape_v = Bb8::from_file(&vpath).unwrap();
@@ -212,6 +217,27 @@ fn bench_pipeline(c: &mut Criterion) {
     g.bench_function(
         BenchmarkId::new("single_object_4_candidates_640x480", &t),
         |b| b.iter(|| black_box(ape_v.estimate(&img4, &k, &four).unwrap())),
+    );
+    // The same with the verifier's net (random weights) and a verifier over
+    // its logit: one more small net per posed candidate.
+    let mut nmeta = vmeta.clone();
+    let ncfg = NetConfig::Window(WindowNetConfig::verifier_tiny());
+    nmeta.nets.insert("verifier_net".into(), ncfg.clone());
+    nmeta.verifier = Some(Verifier::new([1.0; FEATURE_COUNT], 0.0, Default::default()));
+    let nvars = candle_nn::VarMap::new();
+    build_net(&nvars, &ncfg).unwrap();
+    let nbytes = with_net(
+        &std::fs::read(&vpath).unwrap(),
+        &nmeta,
+        "verifier_net",
+        &nvars,
+        StoreDtype::F16,
+    )
+    .unwrap();
+    let ape_n = Bb8::from_bytes(&nbytes).unwrap();
+    g.bench_function(
+        BenchmarkId::new("single_object_4_candidates_verifier_net_640x480", &t),
+        |b| b.iter(|| black_box(ape_n.estimate(&img4, &k, &four).unwrap())),
     );
     let recommended = EstimateOptions {
         candidates: ape_v.recommended_candidates(),

@@ -307,7 +307,7 @@ fn main() {
     // of the files before `edge_support` (which still load), and one over
     // features this build does not compute.
     let mut verifier = bb8_candle::verify::Verifier::new(
-        [4.0, -1.0, 6.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+        [4.0, -1.0, 6.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0],
         -4.0,
         serde_json::json!({"data": "made up for the fixture"}),
     );

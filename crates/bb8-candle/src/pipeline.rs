@@ -452,6 +452,8 @@ pub struct Bb8 {
     corners: WindowNet,
     classifiers: BTreeMap<u32, WindowNet>,
     refiners: BTreeMap<(u32, RefineKind), WindowNet>,
+    /// The candidate verifier's net (`verifier_net`), when the set has one.
+    verifier_net: Option<WindowNet>,
     meshes: BTreeMap<u32, ObjectMesh>,
     objects: Vec<ObjectState>,
     epnp: EpnpConfig,
@@ -491,6 +493,7 @@ impl Bb8 {
         };
         let mut classifiers = BTreeMap::new();
         let mut refiners = BTreeMap::new();
+        let mut verifier_net = None;
         for key in meta.nets.keys() {
             match NetRole::parse(key) {
                 Some(NetRole::Classifier(id)) => {
@@ -502,6 +505,7 @@ impl Bb8 {
                 Some(NetRole::RefinerColor(id)) => {
                     refiners.insert((id, RefineKind::Color), window(key)?);
                 }
+                Some(NetRole::VerifierNet) => verifier_net = Some(window(key)?),
                 _ => {}
             }
         }
@@ -520,6 +524,7 @@ impl Bb8 {
             corners: window("corners")?,
             classifiers,
             refiners,
+            verifier_net,
             meshes: w.meshes().clone(),
             objects,
             epnp: EpnpConfig::default(),
@@ -744,6 +749,7 @@ impl Bb8 {
                     box_px: s.p.loc.box_px,
                     pose: pose.pose,
                     features,
+                    verifier_net_input: s.net_input,
                 });
             }
         }
@@ -834,6 +840,8 @@ impl Bb8 {
         let rows = self.corner_rows(&mut prepared)?;
         let mut by_object: BTreeMap<usize, Vec<Solved>> = BTreeMap::new();
         let mut scratch = AgreementScratch::default();
+        // What `candidate_poses` hands out for training the verifier's net.
+        scratch.keep_net_input = features;
         let mut hypotheses = prepared.into_iter().zip(&rows);
         for n in sizes {
             let group = hypotheses
@@ -1257,6 +1265,7 @@ impl Bb8 {
             features: None,
             verification: None,
             runners_up: Vec::new(),
+            net_input: Vec::new(),
         };
         let [sw, sh] = self.meta.input.seg_input_wh;
         // The image size is that of the frame the window came from.
@@ -1292,6 +1301,7 @@ impl Bb8 {
             features: None,
             verification: None,
             runners_up: Vec::new(),
+            net_input: Vec::new(),
         })
     }
 
@@ -1370,6 +1380,17 @@ impl Bb8 {
             size,
             scratch,
         )?;
+        let mut net_logit = 0.0;
+        if self.verifier_net.is_some() || scratch.keep_net_input {
+            let mut input = core::mem::take(&mut s.net_input);
+            scratch.verifier_net_input(&s.p.win_rgb, size, &mut input)?;
+            if let Some(net) = &self.verifier_net {
+                net_logit = verifier_net_logit(net, &input, size)?;
+            }
+            if scratch.keep_net_input {
+                s.net_input = input;
+            }
+        }
         Ok(CandidateFeatures {
             seg_score: f64::from(s.p.loc.score),
             rank: s.p.loc.rank as f64,
@@ -1381,6 +1402,7 @@ impl Bb8 {
             box_iou: silhouette_box_px(mesh.positions_mm(), &pose.pose, k)
                 .map_or(0.0, |b| b.iou(&s.p.loc.soft_box_px)),
             edge_support: r.edge_support.map_or(0.0, f64::from),
+            net_logit,
         })
     }
 
@@ -1708,6 +1730,24 @@ impl Bb8 {
     }
 }
 
+/// The candidate verifier net's logit on its input `input`
+/// ([`AgreementScratch::verifier_net_input`], a `size_px` window).
+pub fn verifier_net_logit(net: &WindowNet, input: &[u8], size_px: usize) -> Result<f64> {
+    let planes: Vec<f32> = input.iter().map(|&b| f32::from(b) / 255.0).collect();
+    let x = Tensor::from_vec(
+        planes,
+        (1, crate::verify::VERIFIER_NET_CHANNELS, size_px, size_px),
+        &Device::Cpu,
+    )?;
+    let logit = f64::from(net.forward(&x)?.flatten_all()?.to_vec1::<f32>()?[0]);
+    if !logit.is_finite() {
+        return Err(Error::input(format!(
+            "the candidate verifier's net gave {logit}"
+        )));
+    }
+    Ok(logit)
+}
+
 /// `f` over the objects `items`, in order; with `RAYON_NUM_THREADS` > 1
 /// (the switch of the conv op and candle's matmul) one object per rayon
 /// task: objects are independent and each is milliseconds of work, coarser
@@ -1775,6 +1815,9 @@ struct Solved {
     /// Once chosen: the location's next most probable posed hypotheses
     /// ([`EstimateOptions::aligned_hypotheses`]), most probable first.
     runners_up: Vec<Solved>,
+    /// The candidate verifier net's input, kept when asked
+    /// ([`AgreementScratch::keep_net_input`]); empty otherwise.
+    net_input: Vec<u8>,
 }
 
 /// One hypothesis after [`Bb8::finish_hypothesis`]: its pose and range, the aligned
@@ -1802,6 +1845,10 @@ pub struct CandidatePose {
     pub pose: ObjToCam,
     /// What the candidate verifier scores.
     pub features: CandidateFeatures,
+    /// The input of the candidate verifier's net for this pose
+    /// ([`crate::verify::VERIFIER_NET_CHANNELS`] planes of the window's
+    /// size, bytes): what `bb8 fit-verifier` trains that net on.
+    pub verifier_net_input: Vec<u8>,
 }
 
 /// The candidate to keep among one object's solved candidates (all with a
@@ -1967,6 +2014,7 @@ mod tests {
             features: None,
             verification: Some(p),
             runners_up: Vec::new(),
+            net_input: Vec::new(),
         }
     }
 

@@ -11,8 +11,10 @@
 //! component ranked, how much of the window the rendered pose covers, how
 //! well the rendering's colours and shading correlate with the window's
 //! pixels, how well one rigid box explains the predicted corners, how
-//! well the box of the pose's silhouette matches the located box, and how
-//! strongly the window's edges follow the silhouette's outline. A
+//! well the box of the pose's silhouette matches the located box, how
+//! strongly the window's edges follow the silhouette's outline and, when the
+//! set has one, what a small net that sees the window beside the pose's
+//! rendering says ([`VERIFIER_NET_CHANNELS`]; not in the paper). A
 //! logistic model over them ([`Verifier`], fitted on synthetic frames by
 //! `bb8 fit-verifier` and stored in the weights file) gives the probability
 //! that the candidate is the object, and the most probable candidate is kept.
@@ -33,7 +35,17 @@ pub const MIN_AGREEMENT_PIXELS: usize = 16;
 pub use crate::gradient::MIN_OUTLINE_PIXELS;
 
 /// Number of [`CandidateFeatures`] values.
-pub const FEATURE_COUNT: usize = 8;
+pub const FEATURE_COUNT: usize = 9;
+
+/// Index of `net_logit` in [`FEATURE_NAMES`]: a verifier over more features
+/// than this needs the set's `verifier_net`.
+pub const NET_LOGIT_INDEX: usize = 8;
+
+/// Input planes of the candidate verifier's net, each `size_px × size_px`
+/// in the window: the window's R, G, B, the colour rendering's R, G, B
+/// (black off the silhouette) and the silhouette (255 covered, 0 not), all
+/// bytes scaled to 0–1.
+pub const VERIFIER_NET_CHANNELS: usize = 7;
 
 /// Names of the features in [`CandidateFeatures::to_array`] order, as the
 /// weights file's `bb8.verifier` lists them.
@@ -46,12 +58,14 @@ pub const FEATURE_NAMES: [&str; FEATURE_COUNT] = [
     "reprojection_rmse_win_px",
     "box_iou",
     "edge_support",
+    "net_logit",
 ];
 
 /// Features of a verifier written before `box_iou` (files up to session 15):
 /// the first six of [`FEATURE_NAMES`]. Such a verifier still loads and
 /// scores over them, as one written before `edge_support` (up to session 23)
-/// does over the first seven.
+/// does over the first seven and one without `net_logit` (up to session 27)
+/// over the first eight.
 pub const OLDEST_FEATURE_COUNT: usize = 6;
 
 /// What the verifier knows of one candidate.
@@ -80,6 +94,9 @@ pub struct CandidateFeatures {
     /// outline (over the shipped set's candidates on its verifier frames, a
     /// mean of 1.05 for the right ones and 0.49 for the others).
     pub edge_support: f64,
+    /// The logit of the set's candidate verifier net on the window and the
+    /// pose's rendering ([`VERIFIER_NET_CHANNELS`]; 0 for a set without one).
+    pub net_logit: f64,
 }
 
 impl CandidateFeatures {
@@ -94,6 +111,7 @@ impl CandidateFeatures {
             self.reprojection_rmse_win_px,
             self.box_iou,
             self.edge_support,
+            self.net_logit,
         ]
     }
 }
@@ -163,6 +181,12 @@ impl Verifier {
     pub fn probability(&self, f: &CandidateFeatures) -> f64 {
         1.0 / (1.0 + (-self.logit(f)).exp())
     }
+
+    /// Whether it scores `net_logit`, so that the set needs its
+    /// `verifier_net`.
+    pub fn uses_net(&self) -> bool {
+        self.features.len() > NET_LOGIT_INDEX
+    }
 }
 
 /// Reusable buffers of [`render_features`] (grown, never shrunk).
@@ -173,6 +197,49 @@ pub struct AgreementScratch {
     rgb: Vec<u8>,
     vertices: Vec<VertexScratch>,
     edge: EdgeScratch,
+    /// Whether the pipeline keeps each candidate's verifier net input (for
+    /// [`crate::Bb8::candidate_poses`]).
+    pub(crate) keep_net_input: bool,
+}
+
+impl AgreementScratch {
+    /// The candidate verifier net's input ([`VERIFIER_NET_CHANNELS`] planes
+    /// of bytes, channel-major) from the window `window_rgb` (`size_px² × 3`,
+    /// RGB8, unmirrored) and the rendering the last [`render_features`] call
+    /// left here, written into `out`. Errors when the sizes disagree with it.
+    pub fn verifier_net_input(
+        &self,
+        window_rgb: &[u8],
+        size_px: usize,
+        out: &mut Vec<u8>,
+    ) -> Result<()> {
+        let n = size_px * size_px;
+        if window_rgb.len() != 3 * n || self.rgb.len() < 3 * n || self.mask.len() < n {
+            return Err(Error::input(format!(
+                "verifier net input: a {size_px}x{size_px} window of {} bytes against a \
+                 rendering of {} pixels",
+                window_rgb.len(),
+                self.mask.len()
+            )));
+        }
+        out.clear();
+        out.resize(VERIFIER_NET_CHANNELS * n, 0);
+        let (pixels, silhouette) = out.split_at_mut(6 * n);
+        for (i, (w, r)) in window_rgb
+            .chunks_exact(3)
+            .zip(self.rgb.chunks_exact(3))
+            .enumerate()
+        {
+            for c in 0..3 {
+                pixels[c * n + i] = w[c];
+                pixels[(3 + c) * n + i] = r[c];
+            }
+        }
+        for (o, &m) in silhouette.iter_mut().zip(&self.mask[..n]) {
+            *o = if m > 0 { 255 } else { 0 };
+        }
+        Ok(())
+    }
 }
 
 /// What the rendering of a pose says about a window.
@@ -399,7 +466,7 @@ mod tests {
     #[test]
     fn verifier_checks_its_features_and_scores_monotonically() {
         let v = Verifier::new(
-            [2.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            [2.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
             -1.0,
             serde_json::Value::Null,
         );
@@ -437,14 +504,25 @@ mod tests {
         assert!(iou.probability(&g) > iou.probability(&f(0.9, 0.0)));
         // One from before `edge_support` holds the first seven.
         let mut seven = v.clone();
-        seven.features.truncate(FEATURE_COUNT - 1);
-        seven.weights.truncate(FEATURE_COUNT - 1);
+        seven.features.truncate(7);
+        seven.weights.truncate(7);
         seven.validate().unwrap();
         let e = CandidateFeatures {
             edge_support: 3.0,
             ..g
         };
         assert_eq!(seven.probability(&e), seven.probability(&g));
+        // One from before `net_logit` holds the first eight and needs no net.
+        let mut eight = v.clone();
+        eight.features.truncate(NET_LOGIT_INDEX);
+        eight.weights.truncate(NET_LOGIT_INDEX);
+        eight.validate().unwrap();
+        assert!(!eight.uses_net() && v.uses_net());
+        let n = CandidateFeatures {
+            net_logit: 4.0,
+            ..e
+        };
+        assert_eq!(eight.probability(&n), eight.probability(&e));
         let mut five = old.clone();
         five.features.pop();
         five.weights.pop();
@@ -453,5 +531,41 @@ mod tests {
         gap.features.remove(2);
         gap.weights.remove(2);
         assert!(gap.validate().is_err());
+    }
+
+    #[test]
+    fn the_verifier_net_input_is_the_window_the_rendering_and_the_silhouette() {
+        // A 20 mm square facing the camera at 400 mm: 4 px in an 8 px window.
+        let s = 8;
+        let corners = vec![
+            [-10.0, -10.0, 0.0],
+            [10.0, -10.0, 0.0],
+            [10.0, 10.0, 0.0],
+            [-10.0, 10.0, 0.0],
+        ];
+        let faces = vec![[0, 1, 2], [0, 2, 3], [0, 2, 1], [0, 3, 2]];
+        let mesh = ObjectMesh::new(1, corners, faces, Some(vec![[200, 100, 50]; 4])).unwrap();
+        let pose = ObjToCam::new(
+            bb8_core::nalgebra::Rotation3::identity(),
+            bb8_core::nalgebra::Vector3::new(0.0, 0.0, 400.0),
+        );
+        let k = Intrinsics::new(80.0, 80.0, 4.0, 4.0).unwrap();
+        let window: Vec<u8> = (0..3 * s * s).map(|i| i as u8).collect();
+        let mut sc = AgreementScratch::default();
+        render_features(&mesh, &pose, &k, &window, s, &mut sc).unwrap();
+        let mut input = Vec::new();
+        sc.verifier_net_input(&window, s, &mut input).unwrap();
+        assert_eq!(input.len(), VERIFIER_NET_CHANNELS * s * s);
+        for i in 0..s * s {
+            for c in 0..3 {
+                assert_eq!(input[c * s * s + i], window[3 * i + c]);
+                assert_eq!(input[(3 + c) * s * s + i], sc.rgb[3 * i + c]);
+            }
+            assert_eq!(input[6 * s * s + i], if sc.mask[i] > 0 { 255 } else { 0 });
+        }
+        // The cube covers the window's middle, not all of it.
+        let covered = input[6 * s * s..].iter().filter(|&&m| m == 255).count();
+        assert!(covered > 0 && covered < s * s, "{covered}");
+        assert!(sc.verifier_net_input(&window[..3], s, &mut input).is_err());
     }
 }

@@ -17,7 +17,7 @@ use crate::nets::{SegNet, SegNetConfig, WindowNet, WindowNetConfig, WindowNetKin
 use crate::{Error, Result};
 
 /// The format version this crate writes.
-pub const FORMAT_VERSION: &str = "1.3";
+pub const FORMAT_VERSION: &str = "1.4";
 /// The major version this crate reads; other majors are rejected.
 pub const FORMAT_MAJOR: u32 = 1;
 /// Largest weights file accepted \[bytes\]; shipped sets are a few MB.
@@ -302,6 +302,8 @@ pub enum NetRole {
     RefinerMask(u32),
     /// `refiner_color.<obj_id>`.
     RefinerColor(u32),
+    /// `verifier_net`: the candidate verifier's net, one for all objects.
+    VerifierNet,
 }
 
 impl NetRole {
@@ -313,6 +315,7 @@ impl NetRole {
             "fine" => Self::Fine,
             "corners" => Self::Corners,
             "direct" => Self::Direct,
+            "verifier_net" => Self::VerifierNet,
             _ => {
                 if let Some(id) = per_object("classifier.") {
                     Self::Classifier(id)
@@ -335,6 +338,7 @@ impl NetRole {
             Self::Classifier(id) => format!("classifier.{id}"),
             Self::RefinerMask(id) => format!("refiner_mask.{id}"),
             Self::RefinerColor(id) => format!("refiner_color.{id}"),
+            Self::VerifierNet => "verifier_net".into(),
         }
     }
 }
@@ -509,6 +513,7 @@ impl WeightsMeta {
                             };
                             (kind, 16)
                         }
+                        NetRole::VerifierNet => (WindowNetKind::CandidateVerifier, 1),
                         NetRole::Coarse | NetRole::Fine => unreachable_role(),
                     };
                     if c.kind != kind || c.out_dim != out {
@@ -537,6 +542,12 @@ impl WeightsMeta {
         if let Some(v) = &self.verifier {
             v.validate()
                 .map_err(|e| Error::metadata(keys::VERIFIER, e.to_string()))?;
+            if v.uses_net() && !self.nets.contains_key("verifier_net") {
+                return Err(Error::metadata(
+                    keys::VERIFIER,
+                    "it scores `net_logit`, but the set has no `verifier_net`",
+                ));
+            }
         }
         Ok(())
     }
@@ -915,6 +926,86 @@ pub fn write_with_metadata(src_bytes: &[u8], meta: &WeightsMeta, path: &Path) ->
         })?;
     WeightsFile::from_bytes(&bytes)?;
     write_atomic(path, &bytes)
+}
+
+/// The weights file `src_bytes` with the net `key` (its variables `vars`,
+/// stored as `dtype`) added or replaced, under the metadata `meta`, which
+/// must list that net: how `bb8 fit-verifier` adds the verifier's net to a
+/// set. Every other tensor is kept as it is; the result is checked by
+/// loading it.
+pub fn with_net(
+    src_bytes: &[u8],
+    meta: &WeightsMeta,
+    key: &str,
+    vars: &VarMap,
+    dtype: StoreDtype,
+) -> Result<Vec<u8>> {
+    meta.validate()?;
+    let st = safetensors::SafeTensors::deserialize(src_bytes).map_err(|e| Error::BadFile {
+        what: e.to_string(),
+    })?;
+    let prefix = format!("{key}.");
+    let mut added: Vec<(String, Tensor)> = Vec::new();
+    {
+        let data = vars
+            .data()
+            .lock()
+            .map_err(|_| Error::input("var map lock poisoned"))?;
+        for (name, var) in data.iter() {
+            let t = match dtype {
+                StoreDtype::F32 => var.as_tensor().to_dtype(DType::F32)?,
+                StoreDtype::F16 => var.as_tensor().to_dtype(DType::F16)?,
+            };
+            added.push((format!("{prefix}{name}"), t));
+        }
+    }
+    let mut views: Vec<(String, safetensors::tensor::TensorView<'_>)> = st
+        .tensors()
+        .into_iter()
+        .filter(|(n, _)| !n.starts_with(&prefix))
+        .collect();
+    let added_views = added
+        .iter()
+        .map(
+            |(n, t)| -> Result<(String, Vec<u8>, safetensors::Dtype, Vec<usize>)> {
+                let (bytes, dt) = match t.dtype() {
+                    DType::F16 => (
+                        t.flatten_all()?
+                            .to_vec1::<half::f16>()?
+                            .iter()
+                            .flat_map(|v| v.to_le_bytes())
+                            .collect(),
+                        safetensors::Dtype::F16,
+                    ),
+                    _ => (
+                        t.flatten_all()?
+                            .to_vec1::<f32>()?
+                            .iter()
+                            .flat_map(|v| v.to_le_bytes())
+                            .collect(),
+                        safetensors::Dtype::F32,
+                    ),
+                };
+                Ok((n.clone(), bytes, dt, t.dims().to_vec()))
+            },
+        )
+        .collect::<Result<Vec<_>>>()?;
+    for (n, bytes, dt, shape) in &added_views {
+        let view =
+            safetensors::tensor::TensorView::new(*dt, shape.clone(), bytes).map_err(|e| {
+                Error::BadFile {
+                    what: e.to_string(),
+                }
+            })?;
+        views.push((n.clone(), view));
+    }
+    views.sort_by(|a, b| a.0.cmp(&b.0));
+    let bytes =
+        safetensors::serialize(views, Some(meta.to_map()?)).map_err(|e| Error::BadFile {
+            what: e.to_string(),
+        })?;
+    WeightsFile::from_bytes(&bytes)?;
+    Ok(bytes)
 }
 
 /// Writes `bytes` to a temporary name beside `path`, then renames it, so a

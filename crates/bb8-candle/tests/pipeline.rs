@@ -1015,3 +1015,86 @@ fn colour_grades_add_the_candidates_of_graded_frames() {
         "{plain}"
     );
 }
+
+/// A set with a verifier net: every posed candidate gets the net's logit and
+/// the net's input; the other features are those of the set without it, and
+/// the estimate is the most probable candidate by a verifier that scores the
+/// logit. A verifier over the logit needs the net.
+#[test]
+fn a_verifier_net_adds_its_logit_to_the_features() {
+    use bb8_candle::nets::WindowNetConfig;
+    use bb8_candle::verify::{FEATURE_NAMES, NET_LOGIT_INDEX, VERIFIER_NET_CHANNELS};
+    use bb8_candle::weights::{build_net, with_net, NetConfig, StoreDtype, WeightsFile};
+    let src = std::fs::read(fixture("valid_verifier.safetensors")).unwrap();
+    let plain = Bb8::from_bytes(&src).unwrap();
+    let mut meta = WeightsFile::from_bytes(&src).unwrap().meta;
+    let size = meta.window_rule.size_px;
+    let cfg = NetConfig::Window(WindowNetConfig {
+        input_px: size,
+        ..WindowNetConfig::verifier_tiny()
+    });
+    meta.nets.insert("verifier_net".into(), cfg.clone());
+    let vars = candle_nn::VarMap::new();
+    build_net(&vars, &cfg).unwrap();
+    // The fixture's verifier predates the last features: they get weight 0,
+    // the net's logit 1.5.
+    let mut nine = meta.verifier.clone().unwrap();
+    for name in &FEATURE_NAMES[nine.features.len()..] {
+        nine.features.push((*name).into());
+        nine.weights.push(0.0);
+    }
+    nine.weights[NET_LOGIT_INDEX] = 1.5;
+    let mut meta9 = meta.clone();
+    meta9.verifier = Some(nine.clone());
+    let bytes = with_net(&src, &meta9, "verifier_net", &vars, StoreDtype::F32).unwrap();
+    let net = Bb8::from_bytes(&bytes).unwrap();
+    let rgb = image();
+    let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
+    let opts = EstimateOptions {
+        candidates: 4,
+        ..Default::default()
+    };
+    let cands = net.candidate_poses(&img, &k(), &opts).unwrap();
+    let before = plain.candidate_poses(&img, &k(), &opts).unwrap();
+    assert!(cands.len() > 1);
+    assert_eq!(cands.len(), before.len());
+    for (c, b) in cands.iter().zip(&before) {
+        assert!(c.features.net_logit.is_finite() && c.features.net_logit != 0.0);
+        assert_eq!(b.features.net_logit, 0.0);
+        let f = bb8_candle::verify::CandidateFeatures {
+            net_logit: 0.0,
+            ..c.features
+        };
+        assert_eq!((f, c.pose), (b.features, b.pose));
+        assert_eq!(
+            c.verifier_net_input.len(),
+            VERIFIER_NET_CHANNELS * size * size
+        );
+        assert_eq!(c.verifier_net_input, b.verifier_net_input);
+    }
+    let best = most_probable(&nine, &cands);
+    let est = net.estimate(&img, &k(), &opts).unwrap();
+    assert_eq!((est[0].candidate, est[0].pose), (best.rank, best.pose));
+    // The net's input is the window, the rendering and the silhouette.
+    let sil = &best.verifier_net_input[6 * size * size..];
+    assert!(sil.iter().all(|&m| m == 0 || m == 255));
+    // A verifier over the logit without the net does not load.
+    let mut no_net = meta9.clone();
+    no_net.nets.remove("verifier_net");
+    let err = no_net.validate().unwrap_err().to_string();
+    assert!(err.contains("verifier_net"), "{err}");
+    // The same net under a set without a verifier over it: its logit is
+    // computed, and the old verifier scores as before.
+    let bytes8 = with_net(&src, &meta, "verifier_net", &vars, StoreDtype::F32).unwrap();
+    let net8 = Bb8::from_bytes(&bytes8).unwrap();
+    let est8 = net8.estimate(&img, &k(), &opts).unwrap();
+    let plain_est = plain.estimate(&img, &k(), &opts).unwrap();
+    assert_eq!(
+        (est8[0].candidate, est8[0].pose, est8[0].verification),
+        (
+            plain_est[0].candidate,
+            plain_est[0].pose,
+            plain_est[0].verification
+        )
+    );
+}

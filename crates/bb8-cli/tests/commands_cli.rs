@@ -235,6 +235,11 @@ fn eval_rejects_weights_for_other_objects_and_bad_files() {
 /// `bb8 synth` frames of all 8 LM-O objects (a BOP test split with the
 /// bundled models as models_eval), for the verifier tests.
 fn lmo_synth_split(name: &str, count: &str) -> PathBuf {
+    lmo_synth_split_seeded(name, count, "11")
+}
+
+/// [`lmo_synth_split`] with another seed.
+fn lmo_synth_split_seeded(name: &str, count: &str, seed: &str) -> PathBuf {
     let ds = tmp(name);
     let o = bb8(&[
         "synth",
@@ -247,7 +252,7 @@ fn lmo_synth_split(name: &str, count: &str) -> PathBuf {
         "--split",
         "test",
         "--seed",
-        "11",
+        seed,
         "--out",
         ds.to_str().unwrap(),
     ]);
@@ -373,4 +378,100 @@ fn fit_verifier_writes_a_set_that_eval_uses_with_several_candidates() {
     assert!(!dir.join("x.safetensors").exists());
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&ds);
+}
+
+/// `--net-dataset`: the verifier's net is trained on other frames, written
+/// into the set, and scored as the verifier's ninth feature; `bb8 predict`
+/// runs the set; the net's bad input is one line and no file.
+#[test]
+fn fit_verifier_trains_the_verifier_net_on_other_frames() {
+    let ds = lmo_synth_split("verifier-net-fit", "2");
+    let net_ds = lmo_synth_split_seeded("verifier-net-train", "2", "12");
+    let dir = tmp("verifier-net");
+    std::fs::create_dir_all(&dir).unwrap();
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let shipped = s(&repo().join("assets/weights/bb8-lmo.safetensors"));
+    let fit = |out: &Path, net_dir: &Path, extra: &[&str]| {
+        let (ds, net_dir, out) = (s(&ds), s(net_dir), s(out));
+        let mut a = vec![
+            "fit-verifier",
+            "--dataset",
+            &ds,
+            "--weights",
+            &shipped,
+            "--out",
+            &out,
+            "--net-dataset",
+            &net_dir,
+        ];
+        a.extend_from_slice(extra);
+        bb8(&a)
+    };
+    let out = dir.join("net.safetensors");
+    let o = fit(&out, &net_ds, &["--net-steps", "3"]);
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("verifier net: 2 images"), "{stdout}");
+    assert!(stdout.contains("net_logit"), "{stdout}");
+    let w = bb8_candle::weights::WeightsFile::read(&out).unwrap();
+    let v = w.meta.verifier.as_ref().unwrap();
+    assert!(v.uses_net(), "{:?}", v.features);
+    assert!(w.meta.nets.contains_key("verifier_net"));
+    assert_eq!(v.provenance["net"]["steps"], 3, "{:?}", v.provenance);
+    assert!(v.provenance["command"]
+        .to_string()
+        .contains("--net-steps 3"));
+    // Several folders, comma-separated: their frames together.
+    let twice = format!("{},{}", s(&net_ds), s(&net_ds));
+    let o = fit(
+        &dir.join("twice.safetensors"),
+        Path::new(&twice),
+        &["--net-steps", "2"],
+    );
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("verifier net: 4 images"), "{stdout}");
+    // Refitting the set without --net-dataset keeps its net and scores it.
+    let refit = dir.join("refit.safetensors");
+    let o = bb8(&[
+        "fit-verifier",
+        "--dataset",
+        &s(&ds),
+        "--weights",
+        &s(&out),
+        "--out",
+        &s(&refit),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = bb8_candle::weights::WeightsFile::read(&refit).unwrap();
+    assert!(r.meta.verifier.as_ref().unwrap().uses_net());
+    assert_eq!(r.tensors().len(), w.tensors().len());
+    // The set poses a real image with its net.
+    let json = dir.join("p.json");
+    let o = bb8(&[
+        "predict",
+        "--weights",
+        &s(&out),
+        "--image",
+        &s(&repo().join("assets/lmo-dev/rgb/000102.png")),
+        "--camera",
+        "572.4114,573.57043,325.2611,242.04899",
+        "--objects",
+        "1,9",
+        "--json",
+        &s(&json),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::read_to_string(&json)
+        .unwrap()
+        .contains("verification"));
+    // Bad input: one line each, nothing written.
+    let bad = dir.join("x.safetensors");
+    one_error_line(&fit(&bad, &net_ds, &["--net-steps", "0"]), 2);
+    let o = fit(&bad, &dir.join("nowhere"), &[]);
+    one_error_line(&o, 1);
+    assert!(!bad.exists());
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&ds);
+    let _ = std::fs::remove_dir_all(&net_ds);
 }

@@ -2,7 +2,8 @@
 //!
 //! Training for bb8's nets (paper §3): the losses of Eq. 1, 4 and 5 and the
 //! classifier's cross-entropy, a resumable AdamW, learning-rate schedules,
-//! checkpoints, and the loops that train each net on synthetic batches.
+//! checkpoints, the loops that train each net on synthetic batches, and the
+//! candidate verifier's fit and net.
 #![warn(missing_docs)]
 
 pub mod batches;
@@ -15,4 +16,5 @@ pub mod optim;
 pub mod recipe;
 pub mod trainer;
 pub mod verifier;
+pub mod verifier_net;
 pub mod warm;

@@ -1,7 +1,9 @@
 //! Nets that look at the image window W around an object (paper §3.2–3.4):
 //! the corner net g (Eq. 4), the 'Direct' baseline head (exponential map and
-//! translation, Table 1), the range classifier k (§3.3) and the refiner h
-//! (Eq. 5–6), which also sees a rendering of the current estimate.
+//! translation, Table 1), the range classifier k (§3.3), the refiner h
+//! (Eq. 5–6), which also sees a rendering of the current estimate, and the
+//! candidate verifier's net (not in the paper), which sees the window and a
+//! rendering of a candidate's pose and scores whether they are one object.
 //!
 //! All are a conv trunk, a flatten and fully connected layers; they differ in
 //! input channels and output size.
@@ -26,6 +28,11 @@ pub enum WindowNetKind {
     RefinerMask,
     /// The refiner with a colour rendering: 6 input channels, 16 corner offsets.
     RefinerColor,
+    /// The candidate verifier's net: the window, the colour rendering of a
+    /// candidate's pose and its silhouette (7 input channels,
+    /// [`crate::verify::VERIFIER_NET_CHANNELS`]); one logit, "this pose is
+    /// the object".
+    CandidateVerifier,
 }
 
 impl WindowNetKind {
@@ -34,6 +41,7 @@ impl WindowNetKind {
         match self {
             Self::RefinerMask => 4,
             Self::RefinerColor => 6,
+            Self::CandidateVerifier => 7,
             _ => 3,
         }
     }
@@ -124,6 +132,16 @@ impl WindowNetConfig {
             ],
             hidden: vec![64],
             out_dim: n_ranges,
+        }
+    }
+
+    /// The candidate verifier's net: the range classifier's narrow trunk on
+    /// 7 channels, one logit.
+    pub fn verifier_tiny() -> Self {
+        Self {
+            kind: WindowNetKind::CandidateVerifier,
+            out_dim: 1,
+            ..Self::classifier_tiny(1)
         }
     }
 

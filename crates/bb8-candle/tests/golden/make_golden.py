@@ -35,7 +35,7 @@ NET_KEYS = {
     "seg": {"type", "n_objects", "layers", "stride_px"},
     "window": {"type", "kind", "input_px", "layers", "hidden", "out_dim"},
 }
-IN_CHANNELS = {"refiner_mask": 4, "refiner_color": 6}
+IN_CHANNELS = {"refiner_mask": 4, "refiner_color": 6, "candidate_verifier": 7}
 
 
 def read_safetensors(path):
