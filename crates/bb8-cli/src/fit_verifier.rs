@@ -87,12 +87,12 @@ pub struct FitVerifierArgs {
     #[arg(long, value_name = "DIR", value_delimiter = ',')]
     net_dataset: Vec<PathBuf>,
     /// Optimiser steps of the verifier's net (with `--net-dataset`)
-    #[arg(long, value_name = "N", default_value_t = NetPlan::default().steps,
+    #[arg(long, value_name = "N", default_value_t = NetPlan::default().steps, requires = "net_dataset",
           value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     net_steps: u64,
     /// Checkpoint file of the net's training (with `--net-dataset`): a stopped run resumes from
     /// it. Default: none
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_name = "FILE", requires = "net_dataset")]
     net_checkpoint: Option<PathBuf>,
 }
 

@@ -470,6 +470,20 @@ fn fit_verifier_trains_the_verifier_net_on_other_frames() {
     one_error_line(&fit(&bad, &net_ds, &["--net-steps", "0"]), 2);
     let o = fit(&bad, &dir.join("nowhere"), &[]);
     one_error_line(&o, 1);
+    // The net's options without --net-dataset.
+    for extra in [["--net-steps", "5"], ["--net-checkpoint", "c.ckpt"]] {
+        let mut a = vec![
+            "fit-verifier",
+            "--dataset",
+            ds.to_str().unwrap(),
+            "--weights",
+            &shipped,
+            "--out",
+            bad.to_str().unwrap(),
+        ];
+        a.extend_from_slice(&extra);
+        assert!(one_error_line(&bb8(&a), 2).contains("--net-dataset"));
+    }
     assert!(!bad.exists());
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&ds);
