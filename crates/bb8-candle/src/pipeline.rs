@@ -1382,13 +1382,13 @@ impl Bb8 {
         )?;
         let mut net_logit = 0.0;
         if self.verifier_net.is_some() || scratch.keep_net_input {
-            let mut input = core::mem::take(&mut s.net_input);
-            scratch.verifier_net_input(&s.p.win_rgb, size, &mut input)?;
+            let keep = scratch.keep_net_input;
+            let input = scratch.verifier_net_input(&s.p.win_rgb, size)?;
             if let Some(net) = &self.verifier_net {
-                net_logit = verifier_net_logit(net, &input, size)?;
+                net_logit = verifier_net_logit(net, input, size)?;
             }
-            if scratch.keep_net_input {
-                s.net_input = input;
+            if keep {
+                s.net_input = input.to_vec();
             }
         }
         Ok(CandidateFeatures {

@@ -197,6 +197,7 @@ pub struct AgreementScratch {
     rgb: Vec<u8>,
     vertices: Vec<VertexScratch>,
     edge: EdgeScratch,
+    net_input: Vec<u8>,
     /// Whether the pipeline keeps each candidate's verifier net input (for
     /// [`crate::Bb8::candidate_poses`]).
     pub(crate) keep_net_input: bool,
@@ -206,13 +207,9 @@ impl AgreementScratch {
     /// The candidate verifier net's input ([`VERIFIER_NET_CHANNELS`] planes
     /// of bytes, channel-major) from the window `window_rgb` (`size_px² × 3`,
     /// RGB8, unmirrored) and the rendering the last [`render_features`] call
-    /// left here, written into `out`. Errors when the sizes disagree with it.
-    pub fn verifier_net_input(
-        &self,
-        window_rgb: &[u8],
-        size_px: usize,
-        out: &mut Vec<u8>,
-    ) -> Result<()> {
+    /// left here, in a buffer of the scratch (valid until the next call).
+    /// Errors when the sizes disagree with it.
+    pub fn verifier_net_input(&mut self, window_rgb: &[u8], size_px: usize) -> Result<&[u8]> {
         let n = size_px * size_px;
         if window_rgb.len() != 3 * n || self.rgb.len() < 3 * n || self.mask.len() < n {
             return Err(Error::input(format!(
@@ -222,6 +219,7 @@ impl AgreementScratch {
                 self.mask.len()
             )));
         }
+        let out = &mut self.net_input;
         out.clear();
         out.resize(VERIFIER_NET_CHANNELS * n, 0);
         let (pixels, silhouette) = out.split_at_mut(6 * n);
@@ -238,7 +236,7 @@ impl AgreementScratch {
         for (o, &m) in silhouette.iter_mut().zip(&self.mask[..n]) {
             *o = if m > 0 { 255 } else { 0 };
         }
-        Ok(())
+        Ok(out)
     }
 }
 
@@ -553,8 +551,7 @@ mod tests {
         let window: Vec<u8> = (0..3 * s * s).map(|i| i as u8).collect();
         let mut sc = AgreementScratch::default();
         render_features(&mesh, &pose, &k, &window, s, &mut sc).unwrap();
-        let mut input = Vec::new();
-        sc.verifier_net_input(&window, s, &mut input).unwrap();
+        let input = sc.verifier_net_input(&window, s).unwrap().to_vec();
         assert_eq!(input.len(), VERIFIER_NET_CHANNELS * s * s);
         for i in 0..s * s {
             for c in 0..3 {
@@ -566,6 +563,6 @@ mod tests {
         // The cube covers the window's middle, not all of it.
         let covered = input[6 * s * s..].iter().filter(|&&m| m == 255).count();
         assert!(covered > 0 && covered < s * s, "{covered}");
-        assert!(sc.verifier_net_input(&window[..3], s, &mut input).is_err());
+        assert!(sc.verifier_net_input(&window[..3], s).is_err());
     }
 }

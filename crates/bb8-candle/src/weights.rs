@@ -843,6 +843,14 @@ pub enum StoreDtype {
     F16,
 }
 
+/// `t` as a weights file stores it: F32 or F16.
+fn stored(t: &Tensor, dtype: StoreDtype) -> Result<Tensor> {
+    Ok(match dtype {
+        StoreDtype::F32 => t.to_dtype(DType::F32)?,
+        StoreDtype::F16 => t.to_dtype(DType::F16)?,
+    })
+}
+
 /// Writes a weights file: `nets` maps each net key to its variables, `meshes`
 /// each object id to its render mesh (always stored as F32/U32/U8, whatever
 /// `dtype` says for the nets). The file is written to a temporary name beside
@@ -862,12 +870,7 @@ pub fn write_weights(
             .lock()
             .map_err(|_| Error::input("var map lock poisoned"))?;
         for (name, var) in data.iter() {
-            let t = var.as_tensor().clone();
-            let t = match dtype {
-                StoreDtype::F32 => t.to_dtype(DType::F32)?,
-                StoreDtype::F16 => t.to_dtype(DType::F16)?,
-            };
-            tensors.push((format!("{key}.{name}"), t));
+            tensors.push((format!("{key}.{name}"), stored(var.as_tensor(), dtype)?));
         }
     }
     tensors.sort_by(|a, b| a.0.cmp(&b.0));
@@ -945,59 +948,34 @@ pub fn with_net(
         what: e.to_string(),
     })?;
     let prefix = format!("{key}.");
-    let mut added: Vec<(String, Tensor)> = Vec::new();
-    {
+    let added: Vec<(String, Tensor)> = {
         let data = vars
             .data()
             .lock()
             .map_err(|_| Error::input("var map lock poisoned"))?;
-        for (name, var) in data.iter() {
-            let t = match dtype {
-                StoreDtype::F32 => var.as_tensor().to_dtype(DType::F32)?,
-                StoreDtype::F16 => var.as_tensor().to_dtype(DType::F16)?,
-            };
-            added.push((format!("{prefix}{name}"), t));
-        }
-    }
+        data.iter()
+            .map(|(name, var)| Ok((format!("{prefix}{name}"), stored(var.as_tensor(), dtype)?)))
+            .collect::<Result<_>>()?
+    };
+    let added_bytes: Vec<(&str, &Tensor, std::borrow::Cow<'_, [u8]>)> = added
+        .iter()
+        .map(|(n, t)| (n.as_str(), t, safetensors::View::data(t)))
+        .collect();
     let mut views: Vec<(String, safetensors::tensor::TensorView<'_>)> = st
         .tensors()
         .into_iter()
         .filter(|(n, _)| !n.starts_with(&prefix))
         .collect();
-    let added_views = added
-        .iter()
-        .map(
-            |(n, t)| -> Result<(String, Vec<u8>, safetensors::Dtype, Vec<usize>)> {
-                let (bytes, dt) = match t.dtype() {
-                    DType::F16 => (
-                        t.flatten_all()?
-                            .to_vec1::<half::f16>()?
-                            .iter()
-                            .flat_map(|v| v.to_le_bytes())
-                            .collect(),
-                        safetensors::Dtype::F16,
-                    ),
-                    _ => (
-                        t.flatten_all()?
-                            .to_vec1::<f32>()?
-                            .iter()
-                            .flat_map(|v| v.to_le_bytes())
-                            .collect(),
-                        safetensors::Dtype::F32,
-                    ),
-                };
-                Ok((n.clone(), bytes, dt, t.dims().to_vec()))
-            },
+    for (n, t, bytes) in &added_bytes {
+        let view = safetensors::tensor::TensorView::new(
+            safetensors::View::dtype(*t),
+            t.dims().to_vec(),
+            bytes,
         )
-        .collect::<Result<Vec<_>>>()?;
-    for (n, bytes, dt, shape) in &added_views {
-        let view =
-            safetensors::tensor::TensorView::new(*dt, shape.clone(), bytes).map_err(|e| {
-                Error::BadFile {
-                    what: e.to_string(),
-                }
-            })?;
-        views.push((n.clone(), view));
+        .map_err(|e| Error::BadFile {
+            what: e.to_string(),
+        })?;
+        views.push(((*n).to_string(), view));
     }
     views.sort_by(|a, b| a.0.cmp(&b.0));
     let bytes =
