@@ -3,7 +3,9 @@
 //! vertices, 2825 triangles), rendered in colour over a bundled background
 //! photo at a typical LM-O pose (about 800 mm away, LM-O intrinsics), and
 //! aligned from that pose moved by 6 px, 3 % of depth and 3°. Ids:
-//! `rounds/N`, N pattern-search rounds (the pipeline's `--align-rounds N`).
+//! `rounds/N`, N pattern-search rounds (the pipeline's `--align-rounds N`)
+//! on each colour channel's gradient (the default), `rounds_grey/N` on the
+//! grey levels' (`--align-gradient grey`).
 //! For scale, `render_mask_128/{all,back_culled}` is one of the renders each
 //! round makes twelve of, with every face and with back faces culled.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -11,7 +13,7 @@
 use std::hint::black_box;
 use std::path::Path;
 
-use bb8_candle::align::{align_contour, AlignScratch, ALIGN_WINDOW_PX};
+use bb8_candle::align::{align_contour, AlignGradient, AlignScratch, ALIGN_WINDOW_PX};
 use bb8_candle::mesh::ObjectMesh;
 use bb8_candle::{Bb8, ImageRgb8};
 use bb8_core::nalgebra::{Rotation3, Vector3};
@@ -56,12 +58,20 @@ fn bench_align(c: &mut Criterion) {
 
     let mut group = c.benchmark_group("align/obj_000001");
     let mut scratch = AlignScratch::default();
-    for rounds in [8usize, 24] {
-        group.bench_function(BenchmarkId::new("rounds", rounds), |b| {
-            b.iter(|| {
-                black_box(align_contour(mesh, &off, &k, &image, rounds, &mut scratch).unwrap())
-            })
-        });
+    for (name, gradient) in [
+        ("rounds", AlignGradient::Colour),
+        ("rounds_grey", AlignGradient::Grey),
+    ] {
+        for rounds in [8usize, 24] {
+            group.bench_function(BenchmarkId::new(name, rounds), |b| {
+                b.iter(|| {
+                    black_box(
+                        align_contour(mesh, &off, &k, &image, rounds, gradient, &mut scratch)
+                            .unwrap(),
+                    )
+                })
+            });
+        }
     }
     let uv: Vec<_> = mesh
         .positions_mm()
@@ -87,9 +97,17 @@ fn bench_align(c: &mut Criterion) {
         });
     }
     group.finish();
-    let a = align_contour(mesh, &off, &k, &image, 24, &mut scratch)
-        .unwrap()
-        .unwrap();
+    let a = align_contour(
+        mesh,
+        &off,
+        &k,
+        &image,
+        24,
+        AlignGradient::Colour,
+        &mut scratch,
+    )
+    .unwrap()
+    .unwrap();
     println!(
         "24 rounds: {} evaluations, support {:.2} -> {:.2}",
         a.evaluations, a.support_before, a.support_after

@@ -7,11 +7,12 @@
 //! pixels wide is several image pixels and a few percent of depth. The
 //! object's mesh (shipped in the weights file) says where its outline should
 //! be. This step resamples the image around the pose's silhouette at a finer
-//! scale ([`ALIGN_WINDOW_PX`]), takes the grey levels' Sobel gradient once,
-//! and runs a pattern search over six small pose changes (image-plane shift
+//! scale ([`ALIGN_WINDOW_PX`]), takes the Sobel gradient of each colour
+//! channel (or of the grey levels, [`AlignGradient`]) once, and runs a
+//! pattern search over six small pose changes (image-plane shift
 //! in u and v, depth, and rotation about the camera's three axes through the
 //! object's origin), keeping a change only when the mean gradient across the
-//! outline ([`outline_support`]) rises, and halving the steps when none does.
+//! outline ([`outline_support_max`]) rises, and halving the steps when none does.
 
 use bb8_core::box_depth::silhouette_box_px;
 use bb8_core::nalgebra::{Rotation3, Vector3};
@@ -20,7 +21,7 @@ use bb8_core::resample::resample_rgb8;
 use bb8_core::window::Window;
 use bb8_core::{GeomError, Intrinsics, ObjToCam};
 
-use crate::gradient::{gray_levels, outline_sum, sobel_field, MIN_OUTLINE_PIXELS};
+use crate::gradient::{gray_levels, outline_sum, outline_sum_max, sobel_field, MIN_OUTLINE_PIXELS};
 use crate::mesh::ObjectMesh;
 use crate::preprocess::ImageRgb8;
 use crate::Result;
@@ -54,15 +55,29 @@ pub const ROTATION_STEP_RAD: f64 = 4.0 * core::f64::consts::PI / 180.0;
 /// Times the steps are halved before the search stops.
 pub const MAX_HALVINGS: usize = 4;
 
+/// Which gradient of the alignment window the outline is measured on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum AlignGradient {
+    /// The grey levels' (the mean of the three channels): sessions 25 to
+    /// 28's step, blind to an edge between two colours of one grey level.
+    Grey,
+    /// Each colour channel's, and at each outline pixel the channel that
+    /// changes most across it ([`outline_support_max`]).
+    #[default]
+    Colour,
+}
+
 /// Reusable buffers of [`align_contour`] (grown, never shrunk).
 #[derive(Debug, Default)]
 pub struct AlignScratch {
     rgb: Vec<u8>,
-    gray: Vec<f32>,
-    gx: Vec<f32>,
-    gy: Vec<f32>,
-    /// One row or column of the blur.
-    line: Vec<f32>,
+    /// One channel's (or the grey) levels.
+    levels: Vec<f32>,
+    /// The smoothed gradient `(gx, gy)` of each channel (only the first
+    /// with [`AlignGradient::Grey`]).
+    fields: [(Vec<f32>, Vec<f32>); 3],
+    /// The blur's field between its two passes.
+    blur: Vec<f32>,
     mask: Vec<u8>,
     vertices: Vec<VertexScratch>,
 }
@@ -72,7 +87,8 @@ pub struct AlignScratch {
 pub struct Alignment {
     /// The aligned pose (the given one when no change raised the support).
     pub pose: ObjToCam,
-    /// [`outline_support`] of the given pose in the alignment window.
+    /// [`outline_support_max`] of the given pose in the alignment window,
+    /// over the fields of the asked [`AlignGradient`] \[levels per pixel\].
     pub support_before: f32,
     /// The same for the aligned pose (never lower).
     pub support_after: f32,
@@ -80,50 +96,62 @@ pub struct Alignment {
     pub evaluations: usize,
 }
 
-/// The gradient of a `size × size` grey image, smoothed: Sobel (grey levels
+/// The gradient of a `size × size` one-channel image, smoothed: Sobel (levels
 /// per pixel) then [`BLUR_PASSES`] of a 5-tap binomial blur along each
 /// axis, so that an outline a few pixels off an edge still sees it.
-/// `gx`/`gy` are resized to `size²`; `line` is the blur's buffer.
+/// `gx`/`gy` are resized to `size²`; `tmp` is the blur's buffer.
 fn smoothed_gradient(
     gray: &[f32],
     size: usize,
     gx: &mut Vec<f32>,
     gy: &mut Vec<f32>,
-    line: &mut Vec<f32>,
+    tmp: &mut Vec<f32>,
 ) {
     sobel_field(gray, size, gx, gy);
     if size < 3 {
         return;
     }
     for _ in 0..BLUR_PASSES {
-        blur_binomial5(gx, size, line);
-        blur_binomial5(gy, size, line);
+        blur_binomial5(gx, size, tmp);
+        blur_binomial5(gy, size, tmp);
     }
 }
 
+/// Taps of the binomial blur.
+const BLUR_TAPS: [f32; 5] = [1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
+
 /// In-place separable `[1, 4, 6, 4, 1] / 16` blur of a `size × size` field,
-/// clamped at the borders; `line` holds one row or column (resized).
-fn blur_binomial5(f: &mut [f32], size: usize, line: &mut Vec<f32>) {
-    const TAPS: [f32; 5] = [1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
-    line.resize(size, 0.0);
+/// clamped at the borders; `tmp` holds the field between the two passes
+/// (resized to `size²`). Both passes run along rows, the vertical one over
+/// five whole rows at a time, and each output is the taps' products summed
+/// in tap order.
+fn blur_binomial5(f: &mut [f32], size: usize, tmp: &mut Vec<f32>) {
+    let n = size * size;
+    tmp.resize(n, 0.0);
     let last = size as isize - 1;
     let at = |i: isize| i.clamp(0, last) as usize;
-    for v in 0..size {
-        for (u, out) in line.iter_mut().enumerate() {
-            *out = (0..5)
-                .map(|j| TAPS[j] * f[v * size + at(u as isize + j as isize - 2)])
-                .sum();
+    let tap_sum = |x: [f32; 5]| {
+        let mut s = BLUR_TAPS[0] * x[0];
+        for j in 1..5 {
+            s += BLUR_TAPS[j] * x[j];
         }
-        f[v * size..(v + 1) * size].copy_from_slice(line);
+        s
+    };
+    for (row, out) in f[..n].chunks_exact(size).zip(tmp.chunks_exact_mut(size)) {
+        for (u, o) in out.iter_mut().enumerate() {
+            let x = if u >= 2 && u + 2 < size {
+                [row[u - 2], row[u - 1], row[u], row[u + 1], row[u + 2]]
+            } else {
+                core::array::from_fn(|j| row[at(u as isize + j as isize - 2)])
+            };
+            *o = tap_sum(x);
+        }
     }
-    for u in 0..size {
-        for (v, out) in line.iter_mut().enumerate() {
-            *out = (0..5)
-                .map(|j| TAPS[j] * f[at(v as isize + j as isize - 2) * size + u])
-                .sum();
-        }
-        for (v, &x) in line.iter().enumerate() {
-            f[v * size + u] = x;
+    for v in 0..size {
+        let rows: [&[f32]; 5] =
+            core::array::from_fn(|j| &tmp[at(v as isize + j as isize - 2) * size..][..size]);
+        for (u, o) in f[v * size..(v + 1) * size].iter_mut().enumerate() {
+            *o = tap_sum(core::array::from_fn(|j| rows[j][u]));
         }
     }
 }
@@ -132,10 +160,23 @@ fn blur_binomial5(f: &mut [f32], size: usize, line: &mut Vec<f32>) {
 /// covered; outline: where the mask's Sobel gradient is not zero, inside
 /// the one-pixel border), of the gradient `(gx, gy)` projected on the
 /// outline's normal, in absolute value (an object may be lighter or darker
-/// than what is behind it) \[grey levels per pixel\]. `None` with fewer than
+/// than what is behind it) \[levels of the field's image per pixel\]. `None` with fewer than
 /// [`MIN_OUTLINE_PIXELS`] outline pixels or a buffer shorter than `size²`.
 pub fn outline_support(mask: &[u8], gx: &[f32], gy: &[f32], size: usize) -> Option<f32> {
-    let (along, outline) = outline_sum(mask, gx, gy, size)?;
+    mean_along(outline_sum(mask, gx, gy, size)?)
+}
+
+/// [`outline_support`] over several gradient fields `(gx, gy)` of one
+/// window (its colour channels): at each outline pixel, the largest of
+/// their projections on the outline's normal, in absolute value \[levels
+/// per pixel\]. `None` as there, or without a field.
+pub fn outline_support_max(mask: &[u8], fields: &[(&[f32], &[f32])], size: usize) -> Option<f32> {
+    mean_along(outline_sum_max(mask, fields, size)?)
+}
+
+/// The mean of an outline sum over its pixels, `None` under
+/// [`MIN_OUTLINE_PIXELS`] of them.
+fn mean_along((along, outline): (f64, usize)) -> Option<f32> {
     (outline >= MIN_OUTLINE_PIXELS).then(|| (along / outline as f64) as f32)
 }
 
@@ -163,9 +204,10 @@ fn perturbed(pose: &ObjToCam, k: &Intrinsics, axis: usize, step: f64) -> ObjToCa
     }
 }
 
-/// Contour alignment of `pose` (object `mesh`, camera `k`) on `image`: at
-/// most `rounds` rounds of a pattern search (each tries the six changes
-/// both ways and moves to the best that raises [`outline_support`], or
+/// Contour alignment of `pose` (object `mesh`, camera `k`) on `image`, on
+/// the window's `gradient`: at most `rounds` rounds of a pattern search
+/// (each tries the six changes both ways and moves to the best that raises
+/// [`outline_support_max`] over the gradient's fields, or
 /// halves the steps when none does, at most [`MAX_HALVINGS`] times). The
 /// window is [`ALIGN_WINDOW_PX`] wide, [`ALIGN_MARGIN`] × the longest side
 /// of the given pose's silhouette box, around that box.
@@ -180,6 +222,7 @@ pub fn align_contour(
     k: &Intrinsics,
     image: &ImageRgb8<'_>,
     rounds: usize,
+    gradient: AlignGradient,
     scratch: &mut AlignScratch,
 ) -> Result<Option<Alignment>> {
     let silhouette = match silhouette_box_px(mesh.positions_mm(), pose, k) {
@@ -200,8 +243,26 @@ pub fn align_contour(
         &window.resample_spec(false),
         &mut sc.rgb,
     )?;
-    gray_levels(&sc.rgb, &mut sc.gray);
-    smoothed_gradient(&sc.gray, size, &mut sc.gx, &mut sc.gy, &mut sc.line);
+    let channels = match gradient {
+        AlignGradient::Grey => {
+            gray_levels(&sc.rgb, &mut sc.levels);
+            let (gx, gy) = &mut sc.fields[0];
+            smoothed_gradient(&sc.levels, size, gx, gy, &mut sc.blur);
+            1
+        }
+        AlignGradient::Colour => {
+            for (c, (gx, gy)) in sc.fields.iter_mut().enumerate() {
+                sc.levels.clear();
+                sc.levels
+                    .extend(sc.rgb.chunks_exact(3).map(|p| f32::from(p[c])));
+                smoothed_gradient(&sc.levels, size, gx, gy, &mut sc.blur);
+            }
+            3
+        }
+    };
+    let all: [(&[f32], &[f32]); 3] =
+        core::array::from_fn(|c| (sc.fields[c].0.as_slice(), sc.fields[c].1.as_slice()));
+    let fields = &all[..channels];
     sc.mask.resize(size * size, 0);
     sc.vertices
         .resize(mesh.positions_mm().len(), VertexScratch::default());
@@ -222,7 +283,7 @@ pub fn align_contour(
             Err(GeomError::BehindCamera) => return Ok(None),
             Err(e) => return Err(e.into()),
         }
-        Ok(outline_support(&sc.mask, &sc.gx, &sc.gy, size))
+        Ok(outline_support_max(&sc.mask, fields, size))
     };
     let Some(before) = support(pose)? else {
         return Ok(None);
@@ -331,6 +392,22 @@ mod tests {
         rgb
     }
 
+    /// The box's pose in the tests' scenes.
+    fn truth() -> ObjToCam {
+        ObjToCam::new(
+            Rotation3::new(Vector3::new(0.5, -0.6, 0.3)),
+            Vector3::new(10.0, -5.0, 450.0),
+        )
+    }
+
+    /// [`truth`] moved by about 3° and 6 px: what the alignment must undo.
+    fn off_pose() -> ObjToCam {
+        ObjToCam::new(
+            Rotation3::new(Vector3::new(0.03, -0.02, 0.04)) * truth().cam_r_obj,
+            Vector3::new(16.0, -10.0, 470.0),
+        )
+    }
+
     /// Mean distance \[px\] between the projections of the mesh's vertices
     /// under two poses.
     fn mean_shift_px(mesh: &ObjectMesh, a: &ObjToCam, b: &ObjToCam) -> f64 {
@@ -351,48 +428,115 @@ mod tests {
     #[test]
     fn alignment_brings_a_perturbed_pose_back_onto_the_outline() {
         let mesh = box_mesh();
-        let truth = ObjToCam::new(
-            Rotation3::new(Vector3::new(0.5, -0.6, 0.3)),
-            Vector3::new(10.0, -5.0, 450.0),
-        );
-        let rgb = scene(&mesh, &truth);
+        let rgb = scene(&mesh, &truth());
         let image = ImageRgb8::new(&rgb, 320, 240).unwrap();
-        let off = ObjToCam::new(
-            Rotation3::new(Vector3::new(0.03, -0.02, 0.04)) * truth.cam_r_obj,
-            Vector3::new(16.0, -10.0, 470.0),
-        );
-        let before = mean_shift_px(&mesh, &off, &truth);
+        let off = off_pose();
+        let before = mean_shift_px(&mesh, &off, &truth());
         assert!(before > 4.0, "{before}");
         let mut scratch = AlignScratch::default();
-        let a = align_contour(&mesh, &off, &k(), &image, 24, &mut scratch)
-            .unwrap()
-            .unwrap();
-        let after = mean_shift_px(&mesh, &a.pose, &truth);
+        for gradient in [AlignGradient::Grey, AlignGradient::Colour] {
+            let align = |pose: &ObjToCam, rounds: usize, scratch: &mut AlignScratch| {
+                align_contour(&mesh, pose, &k(), &image, rounds, gradient, scratch).unwrap()
+            };
+            let a = align(&off, 24, &mut scratch).unwrap();
+            let after = mean_shift_px(&mesh, &a.pose, &truth());
+            assert!(
+                after < 0.3 * before,
+                "{gradient:?}: {after} px after, {before} before"
+            );
+            assert!(a.support_after > a.support_before);
+            assert!(a.evaluations > 12 && a.evaluations <= 1 + 24 * 12);
+            // The true pose stays where it is, to a fraction of a pixel.
+            let stay = align(&truth(), 24, &mut scratch).unwrap();
+            assert!(mean_shift_px(&mesh, &stay.pose, &truth()) < 1.0);
+            // Zero rounds: the pose as given, scored once.
+            let none = align(&off, 0, &mut scratch).unwrap();
+            assert_eq!((none.pose, none.evaluations), (off, 1));
+            assert_eq!(none.support_after, none.support_before);
+            // Deterministic, whatever the scratch held before.
+            assert_eq!(align(&off, 24, &mut AlignScratch::default()), Some(a));
+            // Behind the camera: nothing to align.
+            let behind = ObjToCam::new(truth().cam_r_obj, Vector3::new(0.0, 0.0, -450.0));
+            assert_eq!(align(&behind, 4, &mut scratch), None);
+        }
+    }
+
+    #[test]
+    fn only_the_colour_gradient_sees_an_edge_between_two_colours_of_one_grey() {
+        // The box's silhouette painted red on green, both of grey level 100.
+        let mesh = box_mesh();
+        let (w, h) = (320, 240);
+        let mut mask = vec![0u8; w * h];
+        let mut t = RenderTarget::new(w, h).with_mask(&mut mask);
+        render(
+            &mesh.mesh_ref().unwrap(),
+            &truth(),
+            &k(),
+            &mut t,
+            &RenderConfig::default(),
+        )
+        .unwrap();
+        let rgb: Vec<u8> = mask
+            .iter()
+            .flat_map(|&m| if m > 0 { [190, 60, 50] } else { [50, 190, 60] })
+            .collect();
+        let image = ImageRgb8::new(&rgb, w, h).unwrap();
+        let off = off_pose();
+        let before = mean_shift_px(&mesh, &off, &truth());
+        let mut scratch = AlignScratch::default();
+        let colour = align_contour(
+            &mesh,
+            &off,
+            &k(),
+            &image,
+            24,
+            AlignGradient::Colour,
+            &mut scratch,
+        )
+        .unwrap()
+        .unwrap();
+        let after = mean_shift_px(&mesh, &colour.pose, &truth());
         assert!(after < 0.3 * before, "{after} px after, {before} before");
-        assert!(a.support_after > a.support_before);
-        assert!(a.evaluations > 12 && a.evaluations <= 1 + 24 * 12);
-        // The true pose stays where it is, to a fraction of a pixel.
-        let stay = align_contour(&mesh, &truth, &k(), &image, 24, &mut scratch)
-            .unwrap()
-            .unwrap();
-        assert!(mean_shift_px(&mesh, &stay.pose, &truth) < 1.0);
-        // Zero rounds: the pose as given, scored once.
-        let none = align_contour(&mesh, &off, &k(), &image, 0, &mut scratch)
-            .unwrap()
-            .unwrap();
-        assert_eq!((none.pose, none.evaluations), (off, 1));
-        assert_eq!(none.support_after, none.support_before);
-        // Deterministic.
-        let again = align_contour(&mesh, &off, &k(), &image, 24, &mut scratch)
-            .unwrap()
-            .unwrap();
-        assert_eq!(again, a);
-        // Behind the camera: nothing to align.
-        let behind = ObjToCam::new(truth.cam_r_obj, Vector3::new(0.0, 0.0, -450.0));
-        assert_eq!(
-            align_contour(&mesh, &behind, &k(), &image, 4, &mut scratch).unwrap(),
-            None
-        );
+        // The grey levels are flat but for the window resampling's rounding
+        // of each channel where the outline crosses a pixel.
+        let grey = align_contour(
+            &mesh,
+            &off,
+            &k(),
+            &image,
+            24,
+            AlignGradient::Grey,
+            &mut scratch,
+        )
+        .unwrap()
+        .unwrap();
+        assert!(grey.support_after < 0.5, "{}", grey.support_after);
+        assert!(colour.support_after > 20.0, "{}", colour.support_after);
+        assert!(mean_shift_px(&mesh, &grey.pose, &truth()) > after);
+    }
+
+    #[test]
+    fn the_colour_support_is_the_channel_that_changes_most_across_the_outline() {
+        // A vertical step at u = 8: red rises by 160, green falls by 40.
+        let size = 16;
+        let step = |lo: f32, hi: f32| -> Vec<f32> {
+            (0..size * size)
+                .map(|i| if i % size < 8 { lo } else { hi })
+                .collect()
+        };
+        let field = |levels: &[f32]| {
+            let (mut gx, mut gy) = (Vec::new(), Vec::new());
+            smoothed_gradient(levels, size, &mut gx, &mut gy, &mut Vec::new());
+            (gx, gy)
+        };
+        let (red, green) = (field(&step(20.0, 180.0)), field(&step(90.0, 50.0)));
+        let mask: Vec<u8> = (0..size * size).map(|i| u8::from(i % size < 8)).collect();
+        let one = |f: &(Vec<f32>, Vec<f32>)| outline_support(&mask, &f.0, &f.1, size).unwrap();
+        let both =
+            outline_support_max(&mask, &[(&red.0, &red.1), (&green.0, &green.1)], size).unwrap();
+        assert!(one(&red) > 3.0 * one(&green));
+        assert_eq!(both, one(&red));
+        assert_eq!(outline_support_max(&mask, &[], size), None);
     }
 
     #[test]
@@ -415,6 +559,50 @@ mod tests {
         assert_eq!(outline_support(&vec![1; size * size], &gx, &gy, size), None);
         assert_eq!(outline_support(&vec![0; size * size], &gx, &gy, size), None);
         assert_eq!(outline_support(&[1; 4], &gx, &gy, size), None);
+    }
+
+    /// The blur as first written: one tap sum per pixel through clamped
+    /// indices, the vertical pass down each column.
+    fn blur_reference(f: &mut [f32], size: usize) {
+        let last = size as isize - 1;
+        let at = |i: isize| i.clamp(0, last) as usize;
+        let mut line = vec![0.0f32; size];
+        for v in 0..size {
+            for (u, out) in line.iter_mut().enumerate() {
+                *out = (0..5)
+                    .map(|j| BLUR_TAPS[j] * f[v * size + at(u as isize + j as isize - 2)])
+                    .sum();
+            }
+            f[v * size..(v + 1) * size].copy_from_slice(&line);
+        }
+        for u in 0..size {
+            for (v, out) in line.iter_mut().enumerate() {
+                *out = (0..5)
+                    .map(|j| BLUR_TAPS[j] * f[at(v as isize + j as isize - 2) * size + u])
+                    .sum();
+            }
+            for (v, &x) in line.iter().enumerate() {
+                f[v * size + u] = x;
+            }
+        }
+    }
+
+    #[test]
+    fn the_blur_gives_the_reference_s_values_to_the_bit() {
+        let mut seed = 7u32;
+        for size in [1usize, 2, 3, 4, 5, 6, 9, 128] {
+            let field: Vec<f32> = (0..size * size)
+                .map(|_| {
+                    seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                    (seed >> 8) as f32 / 65_536.0 - 128.0
+                })
+                .collect();
+            let (mut fast, mut slow) = (field.clone(), field);
+            blur_binomial5(&mut fast, size, &mut Vec::new());
+            blur_reference(&mut slow, size);
+            let bits = |f: &[f32]| f.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&fast), bits(&slow), "size {size}");
+        }
     }
 
     #[test]

@@ -62,8 +62,26 @@ pub(crate) fn outline_sum(
     gy: &[f32],
     size: usize,
 ) -> Option<(f64, usize)> {
+    outline_sum_max(mask, &[(gx, gy)], size)
+}
+
+/// [`outline_sum`] over several gradient fields `(gx, gy)` of one image (its
+/// colour channels): at each outline pixel the largest of their projections
+/// on the normal, in absolute value, so that an outline counts where any
+/// channel changes across it (a red object on a green ground of the same
+/// grey level has an edge in red and in green, none in grey). `None` when
+/// there is no field, a buffer is shorter than `size²` or `size` is under 3.
+pub(crate) fn outline_sum_max(
+    mask: &[u8],
+    fields: &[(&[f32], &[f32])],
+    size: usize,
+) -> Option<(f64, usize)> {
     let n = size * size;
-    if size < 3 || mask.len() < n || gx.len() < n || gy.len() < n {
+    if size < 3
+        || mask.len() < n
+        || fields.is_empty()
+        || fields.iter().any(|(gx, gy)| gx.len() < n || gy.len() < n)
+    {
         return None;
     }
     let inside = |u: usize, v: usize| f32::from(u8::from(mask[v * size + u] > 0));
@@ -87,7 +105,11 @@ pub(crate) fn outline_sum(
             let m = mx.hypot(my);
             if m > 0.0 {
                 let i = v * size + u;
-                along += f64::from((gx[i] * mx + gy[i] * my).abs() / m);
+                let across = fields
+                    .iter()
+                    .map(|(gx, gy)| (gx[i] * mx + gy[i] * my).abs())
+                    .fold(0.0f32, f32::max);
+                along += f64::from(across / m);
                 outline += 1;
             }
         }

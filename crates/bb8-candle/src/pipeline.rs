@@ -32,7 +32,7 @@ use bb8_core::{
 };
 use candle_core::{Device, Module, Tensor};
 
-use crate::align::{align_contour, AlignScratch, MAX_ALIGN_ROUNDS};
+use crate::align::{align_contour, AlignGradient, AlignScratch, MAX_ALIGN_ROUNDS};
 use crate::grades::{check_colour_grades, ColourGrade};
 #[cfg(doc)]
 use crate::grades::{COLOUR_GRADE_GAIN_RANGE, MAX_COLOUR_GRADES};
@@ -266,6 +266,10 @@ pub struct EstimateOptions {
     /// ([`crate::align::align_contour`]). Needs the object's mesh. Not in the
     /// paper.
     pub align_rounds: usize,
+    /// The gradient the contour alignment measures the outline on
+    /// ([`AlignGradient`]; default [`AlignGradient::Colour`], each colour
+    /// channel's). Only with `align_rounds` > 0.
+    pub align_gradient: AlignGradient,
     /// How many of the chosen location's hypotheses (its window scales and,
     /// with [`RangeChoice::Verifier`], mirrorings; the candidate verifier's
     /// most probable first) are finished (refined, the depth step, aligned)
@@ -306,6 +310,7 @@ impl Default for EstimateOptions {
             coarse_threshold: None,
             split_levels: None,
             align_rounds: 0,
+            align_gradient: AlignGradient::default(),
             aligned_hypotheses: 1,
             colour_grades: Vec::new(),
         }
@@ -1588,6 +1593,7 @@ impl Bb8 {
                 k,
                 image,
                 opts.align_rounds,
+                opts.align_gradient,
                 align_scratch,
             )? {
                 refined.pose = a.pose;

@@ -687,7 +687,7 @@ fn recentring_keeps_the_more_probable_pose() {
 /// many rounds and a set without the meshes are errors.
 #[test]
 fn contour_alignment_moves_only_the_pose() {
-    use bb8_candle::align::{align_contour, AlignScratch, MAX_ALIGN_ROUNDS};
+    use bb8_candle::align::{align_contour, AlignGradient, AlignScratch, MAX_ALIGN_ROUNDS};
     assert_eq!(EstimateOptions::default().align_rounds, 0);
     let rgb = image();
     let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
@@ -712,9 +712,17 @@ fn contour_alignment_moves_only_the_pose() {
     );
     // The pipeline's step is `align_contour` on the unaligned pose.
     let mesh = &net.meshes()[&7];
-    let direct = align_contour(mesh, &x.pose, &k(), &img, 8, &mut AlignScratch::default())
-        .unwrap()
-        .expect("the fixture's pose has an outline in the image");
+    let direct = align_contour(
+        mesh,
+        &x.pose,
+        &k(),
+        &img,
+        8,
+        AlignGradient::default(),
+        &mut AlignScratch::default(),
+    )
+    .unwrap()
+    .expect("the fixture's pose has an outline in the image");
     assert_eq!(y.pose, direct.pose);
     assert!(direct.support_after > direct.support_before);
     assert_ne!(
@@ -725,6 +733,35 @@ fn contour_alignment_moves_only_the_pose() {
         net.estimate(&img, &k(), &aligned).unwrap()[0].pose,
         y.pose,
         "alignment is deterministic"
+    );
+    // The colour channels' gradient is the default; the grey levels' is
+    // asked for, and goes through to the step.
+    assert_eq!(
+        EstimateOptions::default().align_gradient,
+        AlignGradient::Colour
+    );
+    let grey = EstimateOptions {
+        align_gradient: AlignGradient::Grey,
+        ..aligned.clone()
+    };
+    let direct_grey = align_contour(
+        mesh,
+        &x.pose,
+        &k(),
+        &img,
+        8,
+        AlignGradient::Grey,
+        &mut AlignScratch::default(),
+    )
+    .unwrap()
+    .expect("the fixture's pose has an outline in the image");
+    assert_eq!(
+        net.estimate(&img, &k(), &grey).unwrap()[0].pose,
+        direct_grey.pose
+    );
+    assert_ne!(
+        direct_grey.pose, direct.pose,
+        "the gradients should differ here"
     );
     let too_many = EstimateOptions {
         align_rounds: MAX_ALIGN_ROUNDS + 1,
@@ -753,7 +790,7 @@ fn contour_alignment_moves_only_the_pose() {
 /// several without alignment rounds are errors.
 #[test]
 fn aligned_hypotheses_keep_the_best_supported_outline() {
-    use bb8_candle::align::{align_contour, AlignScratch};
+    use bb8_candle::align::{align_contour, AlignGradient, AlignScratch};
     use bb8_candle::pipeline::{MAX_ALIGNED_HYPOTHESES, RECOMMENDED_ALIGNED_HYPOTHESES};
     assert_eq!(EstimateOptions::default().aligned_hypotheses, 1);
     let net = Bb8::from_file(&fixture("valid_verifier.safetensors")).unwrap();
@@ -792,7 +829,16 @@ fn aligned_hypotheses_keep_the_best_supported_outline() {
                 };
                 let e = net.estimate(&img, &k(), &o).unwrap();
                 let pose = e.first()?.pose;
-                align_contour(mesh, &pose, &k(), &img, 8, &mut AlignScratch::default()).unwrap()
+                align_contour(
+                    mesh,
+                    &pose,
+                    &k(),
+                    &img,
+                    8,
+                    AlignGradient::default(),
+                    &mut AlignScratch::default(),
+                )
+                .unwrap()
             })
             .collect();
         let support_of = |pose: &ObjToCam| {

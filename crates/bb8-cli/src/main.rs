@@ -9,6 +9,7 @@
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+mod align_gradient;
 mod assets;
 mod box_depth;
 mod error;

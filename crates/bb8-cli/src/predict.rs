@@ -31,6 +31,7 @@ use bb8_data::viz::{draw_pose, ESTIMATE_BLUE};
 use clap::{ArgGroup, Args};
 use image::RgbImage;
 
+use crate::align_gradient::AlignGradientArg;
 use crate::box_depth::BoxDepthArg;
 use crate::error::CliError;
 use crate::overlay::OverlayFormat;
@@ -164,6 +165,11 @@ pub struct EstimateArgs {
     #[arg(long, value_name = "N",
           value_parser = clap::value_parser!(u16).range(0..=MAX_ALIGN_ROUNDS as i64))]
     align_rounds: Option<u16>,
+    /// The image gradient the contour alignment follows (not in the paper): `colour`, each colour
+    /// channel's, at each outline pixel the one that changes most across it; `grey`, the grey
+    /// levels' (sessions 25 to 28's step, blind to an edge between two colours of one grey level)
+    #[arg(long, value_enum, default_value_t = AlignGradientArg::Colour)]
+    align_gradient: AlignGradientArg,
     /// Hypotheses of each chosen location to align, 1 to 10 (not in the paper): its window scales
     /// and mirrorings, the verifier's most probable first, each refined, depth-stepped and aligned;
     /// the one whose outline the image's edges follow best is kept. Needs alignment rounds.
@@ -236,6 +242,7 @@ impl EstimateArgs {
             coarse_threshold: self.coarse_threshold,
             split_levels: self.split_levels,
             align_rounds,
+            align_gradient: self.align_gradient.into(),
             aligned_hypotheses: match self.aligned_hypotheses {
                 Some(n) => usize::from(n),
                 None if align_rounds > 0 => net.recommended_aligned_hypotheses(),

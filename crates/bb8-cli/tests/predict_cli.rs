@@ -206,6 +206,16 @@ fn the_depth_step_moves_estimates_only_nearer_along_their_line_of_sight() {
             "3"
         ])
     );
+    // The colour channels' gradient by default; the grey levels' moves the
+    // aligned poses elsewhere, and not the depth step's.
+    assert_eq!(run(&["--align-gradient", "colour"]), aligned);
+    let grey = run(&["--align-gradient", "grey"]);
+    assert_eq!(grey.len(), aligned.len());
+    assert_ne!(grey, aligned);
+    assert_eq!(
+        run(&["--align-gradient", "grey", "--align-rounds", "0"]),
+        cover
+    );
     // No colour grades by default; with them the set's verifier also
     // chooses among the graded frames' candidates.
     assert_eq!(run(&["--colour-grades", "none"]), aligned);
@@ -592,6 +602,10 @@ fn bad_inputs_are_one_line_errors() {
         (
             [&good[..], &["--box-depth", "sideways"]].concat(),
             "--box-depth",
+        ),
+        (
+            [&good[..], &["--align-gradient", "gray"]].concat(),
+            "--align-gradient",
         ),
         (
             [&no_mesh[..], &["--box-depth", "cover", "--json", j]].concat(),
