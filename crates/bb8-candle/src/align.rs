@@ -483,33 +483,25 @@ mod tests {
         let image = ImageRgb8::new(&rgb, w, h).unwrap();
         let off = off_pose();
         let before = mean_shift_px(&mesh, &off, &truth());
-        let mut scratch = AlignScratch::default();
-        let colour = align_contour(
-            &mesh,
-            &off,
-            &k(),
-            &image,
-            24,
-            AlignGradient::Colour,
-            &mut scratch,
-        )
-        .unwrap()
-        .unwrap();
+        let align = |gradient| {
+            align_contour(
+                &mesh,
+                &off,
+                &k(),
+                &image,
+                24,
+                gradient,
+                &mut AlignScratch::default(),
+            )
+            .unwrap()
+            .unwrap()
+        };
+        let colour = align(AlignGradient::Colour);
         let after = mean_shift_px(&mesh, &colour.pose, &truth());
         assert!(after < 0.3 * before, "{after} px after, {before} before");
         // The grey levels are flat but for the window resampling's rounding
         // of each channel where the outline crosses a pixel.
-        let grey = align_contour(
-            &mesh,
-            &off,
-            &k(),
-            &image,
-            24,
-            AlignGradient::Grey,
-            &mut scratch,
-        )
-        .unwrap()
-        .unwrap();
+        let grey = align(AlignGradient::Grey);
         assert!(grey.support_after < 0.5, "{}", grey.support_after);
         assert!(colour.support_after > 20.0, "{}", colour.support_after);
         assert!(mean_shift_px(&mesh, &grey.pose, &truth()) > after);
