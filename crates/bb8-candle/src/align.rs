@@ -13,6 +13,8 @@
 //! in u and v, depth, and rotation about the camera's three axes through the
 //! object's origin), keeping a change only when the mean gradient across the
 //! outline ([`outline_support_max`]) rises, and halving the steps when none does.
+//! A second, finer pass ([`AlignPass::fine`]) may follow from the first
+//! pass's pose, in a tighter window with smaller steps.
 
 use bb8_core::box_depth::silhouette_box_px;
 use bb8_core::nalgebra::{Rotation3, Vector3};
@@ -24,7 +26,7 @@ use bb8_core::{GeomError, Intrinsics, ObjToCam};
 use crate::gradient::{gray_levels, outline_sum, outline_sum_max, sobel_field, MIN_OUTLINE_PIXELS};
 use crate::mesh::ObjectMesh;
 use crate::preprocess::ImageRgb8;
-use crate::Result;
+use crate::{Error, Result};
 
 /// Side of the alignment window \[px\]: twice the pose net's 64, so that a
 /// step of one window pixel is half the pose net's.
@@ -54,6 +56,14 @@ pub const ROTATION_STEP_RAD: f64 = 4.0 * core::f64::consts::PI / 180.0;
 
 /// Times the steps are halved before the search stops.
 pub const MAX_HALVINGS: usize = 4;
+
+/// Side of the fine pass's window ([`AlignPass::fine`]) over the longest
+/// side of the first pass's aligned silhouette box: a window pixel 0.75 of
+/// the first pass's.
+pub const FINE_ALIGN_MARGIN: f64 = 1.2;
+
+/// Factor on the fine pass's first steps against the first pass's.
+pub const FINE_STEP_SCALE: f64 = 0.5;
 
 /// Which gradient of the alignment window the outline is measured on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -225,6 +235,72 @@ pub fn align_contour(
     gradient: AlignGradient,
     scratch: &mut AlignScratch,
 ) -> Result<Option<Alignment>> {
+    align_contour_pass(
+        mesh,
+        pose,
+        k,
+        image,
+        &AlignPass::first(rounds),
+        gradient,
+        scratch,
+    )
+}
+
+/// One pass of the contour alignment ([`align_contour_pass`]): its rounds,
+/// its window's margin and the scale of its first steps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AlignPass {
+    /// Most pattern-search rounds.
+    pub rounds: usize,
+    /// Side of the window over the longest side of the pose's silhouette box.
+    pub margin: f64,
+    /// Factor on the first steps ([`SHIFT_STEP_FRACTION`],
+    /// [`DEPTH_STEP_FRACTION`], [`ROTATION_STEP_RAD`]).
+    pub step_scale: f64,
+}
+
+impl AlignPass {
+    /// The first pass: `rounds` rounds, [`ALIGN_MARGIN`], the full steps.
+    pub fn first(rounds: usize) -> Self {
+        Self {
+            rounds,
+            margin: ALIGN_MARGIN,
+            step_scale: 1.0,
+        }
+    }
+
+    /// The fine pass, run from the first pass's aligned pose: `rounds`
+    /// rounds in a tighter window ([`FINE_ALIGN_MARGIN`], so finer window
+    /// pixels) with smaller first steps ([`FINE_STEP_SCALE`]).
+    pub fn fine(rounds: usize) -> Self {
+        Self {
+            rounds,
+            margin: FINE_ALIGN_MARGIN,
+            step_scale: FINE_STEP_SCALE,
+        }
+    }
+}
+
+/// [`align_contour`] with the rounds, the window's margin and the first
+/// steps of `pass`. Errors as there, and for a margin or a step scale that
+/// is not finite and positive.
+pub fn align_contour_pass(
+    mesh: &ObjectMesh,
+    pose: &ObjToCam,
+    k: &Intrinsics,
+    image: &ImageRgb8<'_>,
+    pass: &AlignPass,
+    gradient: AlignGradient,
+    scratch: &mut AlignScratch,
+) -> Result<Option<Alignment>> {
+    for (x, what) in [(pass.margin, "margin"), (pass.step_scale, "step scale")] {
+        if !(x.is_finite() && x > 0.0) {
+            return Err(Error::input(format!(
+                "an alignment pass's {what} must be finite and positive, not {x}"
+            )));
+        }
+    }
+    let rounds = pass.rounds;
     let silhouette = match silhouette_box_px(mesh.positions_mm(), pose, k) {
         Ok(b) => b,
         Err(GeomError::BehindCamera) => return Ok(None),
@@ -232,7 +308,7 @@ pub fn align_contour(
     };
     let longest = silhouette.width().max(silhouette.height()).max(1.0);
     let size = ALIGN_WINDOW_PX;
-    let window = Window::centered(&silhouette.center(), ALIGN_MARGIN * longest, size)?;
+    let window = Window::centered(&silhouette.center(), pass.margin * longest, size)?;
     let k_win = window.intrinsics(k)?;
     let sc = scratch;
     sc.rgb.resize(3 * size * size, 0);
@@ -295,7 +371,8 @@ pub fn align_contour(
         ROTATION_STEP_RAD,
         ROTATION_STEP_RAD,
         ROTATION_STEP_RAD,
-    ];
+    ]
+    .map(|s| s * pass.step_scale);
     let (mut best, mut best_support, mut halvings) = (*pose, before, 0usize);
     for _ in 0..rounds {
         let mut round_best: Option<(ObjToCam, f32)> = None;
@@ -458,6 +535,60 @@ mod tests {
             // Behind the camera: nothing to align.
             let behind = ObjToCam::new(truth().cam_r_obj, Vector3::new(0.0, 0.0, -450.0));
             assert_eq!(align(&behind, 4, &mut scratch), None);
+        }
+    }
+
+    #[test]
+    fn the_fine_pass_starts_where_the_first_ended_and_never_loses_support() {
+        let mesh = box_mesh();
+        let rgb = scene(&mesh, &truth());
+        let image = ImageRgb8::new(&rgb, 320, 240).unwrap();
+        let mut scratch = AlignScratch::default();
+        let gradient = AlignGradient::Colour;
+        let pass = |pose: &ObjToCam, pass: &AlignPass, scratch: &mut AlignScratch| {
+            align_contour_pass(&mesh, pose, &k(), &image, pass, gradient, scratch).unwrap()
+        };
+        // The first pass is `align_contour`.
+        let first = pass(&off_pose(), &AlignPass::first(24), &mut scratch).unwrap();
+        assert_eq!(
+            align_contour(&mesh, &off_pose(), &k(), &image, 24, gradient, &mut scratch).unwrap(),
+            Some(first)
+        );
+        let fine = pass(&first.pose, &AlignPass::fine(8), &mut scratch).unwrap();
+        assert!(fine.support_after >= fine.support_before);
+        assert!(fine.evaluations > 1 && fine.evaluations <= 1 + 8 * 12);
+        let (a, b) = (
+            mean_shift_px(&mesh, &first.pose, &truth()),
+            mean_shift_px(&mesh, &fine.pose, &truth()),
+        );
+        assert!(b <= a + 0.05, "{b} px after the fine pass, {a} before");
+        // Its window is tighter than the first pass's, so the same pose
+        // scores otherwise there.
+        assert_ne!(fine.support_before, first.support_after);
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            for p in [
+                AlignPass {
+                    margin: bad,
+                    ..AlignPass::fine(8)
+                },
+                AlignPass {
+                    step_scale: bad,
+                    ..AlignPass::fine(8)
+                },
+            ] {
+                let err = align_contour_pass(
+                    &mesh,
+                    &first.pose,
+                    &k(),
+                    &image,
+                    &p,
+                    gradient,
+                    &mut scratch,
+                )
+                .unwrap_err()
+                .to_string();
+                assert!(err.contains("must be finite and positive"), "{err}");
+            }
         }
     }
 

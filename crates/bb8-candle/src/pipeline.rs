@@ -32,7 +32,9 @@ use bb8_core::{
 };
 use candle_core::{Device, Module, Tensor};
 
-use crate::align::{align_contour, AlignGradient, AlignScratch, MAX_ALIGN_ROUNDS};
+use crate::align::{
+    align_contour, align_contour_pass, AlignGradient, AlignPass, AlignScratch, MAX_ALIGN_ROUNDS,
+};
 use crate::grades::{check_colour_grades, ColourGrade};
 #[cfg(doc)]
 use crate::grades::{COLOUR_GRADE_GAIN_RANGE, MAX_COLOUR_GRADES};
@@ -270,6 +272,15 @@ pub struct EstimateOptions {
     /// ([`AlignGradient`]; default [`AlignGradient::Colour`], each colour
     /// channel's). Only with `align_rounds` > 0.
     pub align_gradient: AlignGradient,
+    /// Rounds of a second, finer contour-alignment pass after the first
+    /// (0 to [`crate::align::MAX_ALIGN_ROUNDS`]; default 0: none): from the
+    /// first pass's aligned pose, in a window
+    /// [`crate::align::FINE_ALIGN_MARGIN`] × its silhouette with first
+    /// steps [`crate::align::FINE_STEP_SCALE`] × the first pass's
+    /// ([`crate::align::AlignPass::fine`]). The fine pass's support then
+    /// tells the hypotheses apart ([`EstimateOptions::aligned_hypotheses`]).
+    /// Needs `align_rounds` > 0. Not in the paper.
+    pub fine_align_rounds: usize,
     /// How many of the chosen location's hypotheses (its window scales and,
     /// with [`RangeChoice::Verifier`], mirrorings; the candidate verifier's
     /// most probable first) are finished (refined, the depth step, aligned)
@@ -311,6 +322,7 @@ impl Default for EstimateOptions {
             split_levels: None,
             align_rounds: 0,
             align_gradient: AlignGradient::default(),
+            fine_align_rounds: 0,
             aligned_hypotheses: 1,
             colour_grades: Vec::new(),
         }
@@ -663,6 +675,18 @@ impl Bb8 {
             }
         }
         at_most(opts.align_rounds, MAX_ALIGN_ROUNDS, "alignment rounds")?;
+        at_most(
+            opts.fine_align_rounds,
+            MAX_ALIGN_ROUNDS,
+            "fine alignment rounds",
+        )?;
+        if opts.fine_align_rounds > 0 && opts.align_rounds == 0 {
+            return Err(Error::input(format!(
+                "{} fine alignment rounds asked without alignment rounds: the fine pass starts \
+                 from the first pass's pose, so alignment rounds (at least 1) are needed",
+                opts.fine_align_rounds
+            )));
+        }
         check_aligned_hypotheses(opts)?;
         if opts.align_rounds > 0 {
             for &i in &wanted {
@@ -1598,6 +1622,20 @@ impl Bb8 {
             )? {
                 refined.pose = a.pose;
                 support = Some(a.support_after);
+                if opts.fine_align_rounds > 0 {
+                    if let Some(f) = align_contour_pass(
+                        mesh,
+                        &refined.pose,
+                        k,
+                        image,
+                        &AlignPass::fine(opts.fine_align_rounds),
+                        opts.align_gradient,
+                        align_scratch,
+                    )? {
+                        refined.pose = f.pose;
+                        support = Some(f.support_after);
+                    }
+                }
             }
             pnp_s += t0.elapsed().as_secs_f64();
         }

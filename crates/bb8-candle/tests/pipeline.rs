@@ -783,6 +783,94 @@ fn contour_alignment_moves_only_the_pose() {
     assert_eq!(old.recommended_align_rounds(), 0);
 }
 
+/// The fine alignment pass runs from the first pass's aligned pose with
+/// `AlignPass::fine`; none by default; it needs the first pass, and too
+/// many rounds are an error.
+#[test]
+fn the_fine_alignment_pass_follows_the_first() {
+    use bb8_candle::align::{
+        align_contour, align_contour_pass, AlignGradient, AlignPass, AlignScratch, MAX_ALIGN_ROUNDS,
+    };
+    assert_eq!(EstimateOptions::default().fine_align_rounds, 0);
+    let rgb = image();
+    let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
+    let net = bb8();
+    let first = EstimateOptions {
+        known_boxes: Some(known_box()),
+        align_rounds: 8,
+        ..Default::default()
+    };
+    let fine = EstimateOptions {
+        fine_align_rounds: 6,
+        ..first.clone()
+    };
+    let (a, b) = (
+        net.estimate(&img, &k(), &first).unwrap(),
+        net.estimate(&img, &k(), &fine).unwrap(),
+    );
+    assert_eq!((a.len(), b.len()), (1, 1));
+    assert_eq!(
+        (a[0].obj_id, a[0].corners_px, a[0].box_px),
+        (b[0].obj_id, b[0].corners_px, b[0].box_px)
+    );
+    let mesh = &net.meshes()[&7];
+    let mut scratch = AlignScratch::default();
+    let unaligned = net
+        .estimate(
+            &img,
+            &k(),
+            &EstimateOptions {
+                align_rounds: 0,
+                ..first.clone()
+            },
+        )
+        .unwrap()[0]
+        .pose;
+    let once = align_contour(
+        mesh,
+        &unaligned,
+        &k(),
+        &img,
+        8,
+        AlignGradient::default(),
+        &mut scratch,
+    )
+    .unwrap()
+    .unwrap();
+    assert_eq!(a[0].pose, once.pose);
+    let twice = align_contour_pass(
+        mesh,
+        &once.pose,
+        &k(),
+        &img,
+        &AlignPass::fine(6),
+        AlignGradient::default(),
+        &mut scratch,
+    )
+    .unwrap()
+    .unwrap();
+    assert_eq!(b[0].pose, twice.pose);
+    assert_ne!(b[0].pose, a[0].pose, "the fine pass moved nothing here");
+    let without = EstimateOptions {
+        align_rounds: 0,
+        ..fine.clone()
+    };
+    let err = net.estimate(&img, &k(), &without).unwrap_err().to_string();
+    assert!(
+        err.contains("6 fine alignment rounds asked without alignment rounds"),
+        "{err}"
+    );
+    let too_many = EstimateOptions {
+        fine_align_rounds: MAX_ALIGN_ROUNDS + 1,
+        ..first
+    };
+    let err = net.estimate(&img, &k(), &too_many).unwrap_err().to_string();
+    assert!(
+        err.contains("fine alignment rounds asked; at most"),
+        "{err}"
+    );
+}
+
 /// Several aligned hypotheses: each window scale's pose is aligned and the
 /// one whose aligned outline the image supports best is kept, which is
 /// never less supported than the most probable one's alone; 1 is the

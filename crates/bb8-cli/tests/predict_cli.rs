@@ -216,6 +216,11 @@ fn the_depth_step_moves_estimates_only_nearer_along_their_line_of_sight() {
         run(&["--align-gradient", "grey", "--align-rounds", "0"]),
         cover
     );
+    // No fine alignment pass by default; one moves the aligned poses.
+    assert_eq!(run(&["--fine-align-rounds", "0"]), aligned);
+    let fine = run(&["--fine-align-rounds", "8"]);
+    assert_eq!(fine.len(), aligned.len());
+    assert_ne!(fine, aligned);
     // No colour grades by default; with them the set's verifier also
     // chooses among the graded frames' candidates.
     assert_eq!(run(&["--colour-grades", "none"]), aligned);
@@ -694,6 +699,25 @@ fn bad_inputs_are_one_line_errors() {
             ]
             .concat(),
             "3 aligned hypotheses asked without alignment rounds",
+        ),
+        (
+            [&good[..], &["--fine-align-rounds", "33"]].concat(),
+            "--fine-align-rounds",
+        ),
+        (
+            [
+                &no_refiners[..],
+                &[
+                    "--fine-align-rounds",
+                    "8",
+                    "--align-rounds",
+                    "0",
+                    "--json",
+                    j,
+                ],
+            ]
+            .concat(),
+            "8 fine alignment rounds asked without alignment rounds",
         ),
     ] {
         fails(&dir, &args, needle, &keep);
