@@ -5,7 +5,8 @@
 //! aligned from that pose moved by 6 px, 3 % of depth and 3°. Ids:
 //! `rounds/N`, N pattern-search rounds (the pipeline's `--align-rounds N`)
 //! on each colour channel's gradient (the default), `rounds_grey/N` on the
-//! grey levels' (`--align-gradient grey`).
+//! grey levels' (`--align-gradient grey`); `fine/N`, the fine second pass
+//! of N rounds (`--fine-align-rounds N`) from the 24 colour rounds' pose.
 //! For scale, `render_mask_128/{all,back_culled}` is one of the renders each
 //! round makes twelve of, with every face and with back faces culled.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -13,7 +14,9 @@
 use std::hint::black_box;
 use std::path::Path;
 
-use bb8_candle::align::{align_contour, AlignGradient, AlignScratch, ALIGN_WINDOW_PX};
+use bb8_candle::align::{
+    align_contour, align_contour_pass, AlignGradient, AlignPass, AlignScratch, ALIGN_WINDOW_PX,
+};
 use bb8_candle::mesh::ObjectMesh;
 use bb8_candle::{Bb8, ImageRgb8};
 use bb8_core::nalgebra::{Rotation3, Vector3};
@@ -73,6 +76,34 @@ fn bench_align(c: &mut Criterion) {
             });
         }
     }
+    let first = align_contour(
+        mesh,
+        &off,
+        &k,
+        &image,
+        24,
+        AlignGradient::Colour,
+        &mut scratch,
+    )
+    .unwrap()
+    .unwrap();
+    let fine = AlignPass::fine(8);
+    group.bench_function(BenchmarkId::new("fine", fine.rounds), |b| {
+        b.iter(|| {
+            black_box(
+                align_contour_pass(
+                    mesh,
+                    &first.pose,
+                    &k,
+                    &image,
+                    &fine,
+                    AlignGradient::Colour,
+                    &mut scratch,
+                )
+                .unwrap(),
+            )
+        })
+    });
     let uv: Vec<_> = mesh
         .positions_mm()
         .iter()
@@ -97,20 +128,9 @@ fn bench_align(c: &mut Criterion) {
         });
     }
     group.finish();
-    let a = align_contour(
-        mesh,
-        &off,
-        &k,
-        &image,
-        24,
-        AlignGradient::Colour,
-        &mut scratch,
-    )
-    .unwrap()
-    .unwrap();
     println!(
         "24 rounds: {} evaluations, support {:.2} -> {:.2}",
-        a.evaluations, a.support_before, a.support_after
+        first.evaluations, first.support_before, first.support_after
     );
 }
 
