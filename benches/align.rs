@@ -5,8 +5,8 @@
 //! aligned from that pose moved by 6 px, 3 % of depth and 3°. Ids:
 //! `rounds/N`, N pattern-search rounds (the pipeline's `--align-rounds N`)
 //! on each colour channel's gradient (the default), `rounds_grey/N` on the
-//! grey levels' (`--align-gradient grey`); `fine/N`, the fine second pass
-//! of N rounds (`--fine-align-rounds N`) from the 24 colour rounds' pose.
+//! grey levels' (`--align-gradient grey`); `fine/N`, the N fine passes
+//! (`--fine-align-passes N`) from the 24 colour rounds' pose.
 //! For scale, `render_mask_128/{all,back_culled}` is one of the renders each
 //! round makes twelve of, with every face and with back faces culled.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -87,23 +87,29 @@ fn bench_align(c: &mut Criterion) {
     )
     .unwrap()
     .unwrap();
-    let fine = AlignPass::fine(8);
-    group.bench_function(BenchmarkId::new("fine", fine.rounds), |b| {
-        b.iter(|| {
-            black_box(
-                align_contour_pass(
-                    mesh,
-                    &first.pose,
-                    &k,
-                    &image,
-                    &fine,
-                    AlignGradient::Colour,
-                    &mut scratch,
-                )
-                .unwrap(),
-            )
-        })
-    });
+    for passes in [1u32, 2] {
+        group.bench_function(BenchmarkId::new("fine", passes), |b| {
+            b.iter(|| {
+                let mut pose = first.pose;
+                for level in 1..=passes {
+                    let pass = AlignPass::fine(level);
+                    let a = align_contour_pass(
+                        mesh,
+                        &pose,
+                        &k,
+                        &image,
+                        &pass,
+                        AlignGradient::Colour,
+                        &mut scratch,
+                    )
+                    .unwrap()
+                    .unwrap();
+                    pose = a.pose;
+                }
+                black_box(pose)
+            })
+        });
+    }
     let uv: Vec<_> = mesh
         .positions_mm()
         .iter()

@@ -13,8 +13,8 @@
 //! in u and v, depth, and rotation about the camera's three axes through the
 //! object's origin), keeping a change only when the mean gradient across the
 //! outline ([`outline_support_max`]) rises, and halving the steps when none does.
-//! A second, finer pass ([`AlignPass::fine`]) may follow from the first
-//! pass's pose, in a tighter window with smaller steps.
+//! Finer passes ([`AlignPass::fine`]) may follow from the first pass's
+//! pose, each in a tighter window with smaller steps than the one before.
 
 use bb8_core::box_depth::silhouette_box_px;
 use bb8_core::nalgebra::{Rotation3, Vector3};
@@ -57,13 +57,17 @@ pub const ROTATION_STEP_RAD: f64 = 4.0 * core::f64::consts::PI / 180.0;
 /// Times the steps are halved before the search stops.
 pub const MAX_HALVINGS: usize = 4;
 
-/// Side of the fine pass's window ([`AlignPass::fine`]) over the longest
-/// side of the first pass's aligned silhouette box: a window pixel 0.75 of
-/// the first pass's.
-pub const FINE_ALIGN_MARGIN: f64 = 1.2;
+/// Rounds of each fine pass ([`AlignPass::fine`]; 12 scored no better
+/// than 8 on the held-out synthetic tuning frames, training log "Session
+/// 30").
+pub const FINE_ALIGN_ROUNDS: usize = 8;
 
-/// Factor on the fine pass's first steps against the first pass's.
-pub const FINE_STEP_SCALE: f64 = 0.5;
+/// Most fine passes ([`crate::pipeline::EstimateOptions::fine_align_passes`]).
+pub const MAX_FINE_ALIGN_PASSES: usize = 4;
+
+/// How much wider than the aligned silhouette box the first fine pass's
+/// window is (its margin is 1 + this; each further pass halves it).
+pub const FINE_MARGIN_EXCESS: f64 = 0.1;
 
 /// Which gradient of the alignment window the outline is measured on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -269,14 +273,17 @@ impl AlignPass {
         }
     }
 
-    /// The fine pass, run from the first pass's aligned pose: `rounds`
-    /// rounds in a tighter window ([`FINE_ALIGN_MARGIN`], so finer window
-    /// pixels) with smaller first steps ([`FINE_STEP_SCALE`]).
-    pub fn fine(rounds: usize) -> Self {
+    /// Fine pass `level` (1, 2, ...), run from the pose of the pass before
+    /// it: [`FINE_ALIGN_ROUNDS`] rounds in a window of margin 1 +
+    /// [`FINE_MARGIN_EXCESS`] / 2^(level − 1) (1.1, 1.05, ...: finer window
+    /// pixels, less background) with first steps 1 / 2^level of the first
+    /// pass's (0.5, 0.25, ...).
+    pub fn fine(level: u32) -> Self {
+        let halving = 0.5f64.powi(level.min(60) as i32);
         Self {
-            rounds,
-            margin: FINE_ALIGN_MARGIN,
-            step_scale: FINE_STEP_SCALE,
+            rounds: FINE_ALIGN_ROUNDS,
+            margin: 1.0 + 2.0 * FINE_MARGIN_EXCESS * halving,
+            step_scale: halving,
         }
     }
 }
@@ -554,9 +561,20 @@ mod tests {
             align_contour(&mesh, &off_pose(), &k(), &image, 24, gradient, &mut scratch).unwrap(),
             Some(first)
         );
-        let fine = pass(&first.pose, &AlignPass::fine(8), &mut scratch).unwrap();
+        // Each fine pass halves the window's excess over the silhouette and
+        // the first steps.
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+        for (level, margin, step) in [(1, 1.1, 0.5), (2, 1.05, 0.25), (3, 1.025, 0.125)] {
+            let p = AlignPass::fine(level);
+            assert_eq!(p.rounds, FINE_ALIGN_ROUNDS);
+            assert!(
+                close(p.margin, margin) && close(p.step_scale, step),
+                "{p:?}"
+            );
+        }
+        let fine = pass(&first.pose, &AlignPass::fine(1), &mut scratch).unwrap();
         assert!(fine.support_after >= fine.support_before);
-        assert!(fine.evaluations > 1 && fine.evaluations <= 1 + 8 * 12);
+        assert!(fine.evaluations > 1 && fine.evaluations <= 1 + FINE_ALIGN_ROUNDS * 12);
         let (a, b) = (
             mean_shift_px(&mesh, &first.pose, &truth()),
             mean_shift_px(&mesh, &fine.pose, &truth()),
@@ -569,11 +587,11 @@ mod tests {
             for p in [
                 AlignPass {
                     margin: bad,
-                    ..AlignPass::fine(8)
+                    ..AlignPass::fine(1)
                 },
                 AlignPass {
                     step_scale: bad,
-                    ..AlignPass::fine(8)
+                    ..AlignPass::fine(1)
                 },
             ] {
                 let err = align_contour_pass(

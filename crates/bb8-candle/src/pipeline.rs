@@ -34,6 +34,7 @@ use candle_core::{Device, Module, Tensor};
 
 use crate::align::{
     align_contour, align_contour_pass, AlignGradient, AlignPass, AlignScratch, MAX_ALIGN_ROUNDS,
+    MAX_FINE_ALIGN_PASSES,
 };
 use crate::grades::{check_colour_grades, ColourGrade};
 #[cfg(doc)]
@@ -272,15 +273,14 @@ pub struct EstimateOptions {
     /// ([`AlignGradient`]; default [`AlignGradient::Colour`], each colour
     /// channel's). Only with `align_rounds` > 0.
     pub align_gradient: AlignGradient,
-    /// Rounds of a second, finer contour-alignment pass after the first
-    /// (0 to [`crate::align::MAX_ALIGN_ROUNDS`]; default 0: none): from the
-    /// first pass's aligned pose, in a window
-    /// [`crate::align::FINE_ALIGN_MARGIN`] × its silhouette with first
-    /// steps [`crate::align::FINE_STEP_SCALE`] × the first pass's
-    /// ([`crate::align::AlignPass::fine`]). The fine pass's support then
-    /// tells the hypotheses apart ([`EstimateOptions::aligned_hypotheses`]).
-    /// Needs `align_rounds` > 0. Not in the paper.
-    pub fine_align_rounds: usize,
+    /// Finer contour-alignment passes after the first (0 to
+    /// [`crate::align::MAX_FINE_ALIGN_PASSES`]; default 0: none): pass `i`
+    /// is [`crate::align::AlignPass::fine`]`(i)`, from the pose of the pass
+    /// before it, in a tighter window with smaller steps. The last pass's
+    /// support then tells the hypotheses apart
+    /// ([`EstimateOptions::aligned_hypotheses`]). Needs `align_rounds` > 0.
+    /// Not in the paper.
+    pub fine_align_passes: usize,
     /// How many of the chosen location's hypotheses (its window scales and,
     /// with [`RangeChoice::Verifier`], mirrorings; the candidate verifier's
     /// most probable first) are finished (refined, the depth step, aligned)
@@ -322,7 +322,7 @@ impl Default for EstimateOptions {
             split_levels: None,
             align_rounds: 0,
             align_gradient: AlignGradient::default(),
-            fine_align_rounds: 0,
+            fine_align_passes: 0,
             aligned_hypotheses: 1,
             colour_grades: Vec::new(),
         }
@@ -676,15 +676,15 @@ impl Bb8 {
         }
         at_most(opts.align_rounds, MAX_ALIGN_ROUNDS, "alignment rounds")?;
         at_most(
-            opts.fine_align_rounds,
-            MAX_ALIGN_ROUNDS,
-            "fine alignment rounds",
+            opts.fine_align_passes,
+            MAX_FINE_ALIGN_PASSES,
+            "fine alignment passes",
         )?;
-        if opts.fine_align_rounds > 0 && opts.align_rounds == 0 {
+        if opts.fine_align_passes > 0 && opts.align_rounds == 0 {
             return Err(Error::input(format!(
-                "{} fine alignment rounds asked without alignment rounds: the fine pass starts \
+                "{} fine alignment passes asked without alignment rounds: the fine passes start \
                  from the first pass's pose, so alignment rounds (at least 1) are needed",
-                opts.fine_align_rounds
+                opts.fine_align_passes
             )));
         }
         check_aligned_hypotheses(opts)?;
@@ -1622,13 +1622,13 @@ impl Bb8 {
             )? {
                 refined.pose = a.pose;
                 support = Some(a.support_after);
-                if opts.fine_align_rounds > 0 {
+                for level in (1..).take(opts.fine_align_passes) {
                     if let Some(f) = align_contour_pass(
                         mesh,
                         &refined.pose,
                         k,
                         image,
-                        &AlignPass::fine(opts.fine_align_rounds),
+                        &AlignPass::fine(level),
                         opts.align_gradient,
                         align_scratch,
                     )? {

@@ -783,15 +783,16 @@ fn contour_alignment_moves_only_the_pose() {
     assert_eq!(old.recommended_align_rounds(), 0);
 }
 
-/// The fine alignment pass runs from the first pass's aligned pose with
-/// `AlignPass::fine`; none by default; it needs the first pass, and too
-/// many rounds are an error.
+/// The fine alignment passes run from the first pass's aligned pose, pass
+/// `i` with `AlignPass::fine(i)`; none by default; they need the first
+/// pass, and too many are an error.
 #[test]
-fn the_fine_alignment_pass_follows_the_first() {
+fn the_fine_alignment_passes_follow_the_first() {
     use bb8_candle::align::{
-        align_contour, align_contour_pass, AlignGradient, AlignPass, AlignScratch, MAX_ALIGN_ROUNDS,
+        align_contour, align_contour_pass, AlignGradient, AlignPass, AlignScratch,
+        MAX_FINE_ALIGN_PASSES,
     };
-    assert_eq!(EstimateOptions::default().fine_align_rounds, 0);
+    assert_eq!(EstimateOptions::default().fine_align_passes, 0);
     let rgb = image();
     let img = ImageRgb8::new(&rgb, 640, 480).unwrap();
     let net = bb8();
@@ -801,7 +802,7 @@ fn the_fine_alignment_pass_follows_the_first() {
         ..Default::default()
     };
     let fine = EstimateOptions {
-        fine_align_rounds: 6,
+        fine_align_passes: 2,
         ..first.clone()
     };
     let (a, b) = (
@@ -838,18 +839,22 @@ fn the_fine_alignment_pass_follows_the_first() {
     .unwrap()
     .unwrap();
     assert_eq!(a[0].pose, once.pose);
-    let twice = align_contour_pass(
-        mesh,
-        &once.pose,
-        &k(),
-        &img,
-        &AlignPass::fine(6),
-        AlignGradient::default(),
-        &mut scratch,
-    )
-    .unwrap()
-    .unwrap();
-    assert_eq!(b[0].pose, twice.pose);
+    let mut pose = once.pose;
+    for level in [1, 2] {
+        pose = align_contour_pass(
+            mesh,
+            &pose,
+            &k(),
+            &img,
+            &AlignPass::fine(level),
+            AlignGradient::default(),
+            &mut scratch,
+        )
+        .unwrap()
+        .unwrap()
+        .pose;
+    }
+    assert_eq!(b[0].pose, pose);
     assert_ne!(b[0].pose, a[0].pose, "the fine pass moved nothing here");
     let without = EstimateOptions {
         align_rounds: 0,
@@ -857,16 +862,16 @@ fn the_fine_alignment_pass_follows_the_first() {
     };
     let err = net.estimate(&img, &k(), &without).unwrap_err().to_string();
     assert!(
-        err.contains("6 fine alignment rounds asked without alignment rounds"),
+        err.contains("2 fine alignment passes asked without alignment rounds"),
         "{err}"
     );
     let too_many = EstimateOptions {
-        fine_align_rounds: MAX_ALIGN_ROUNDS + 1,
+        fine_align_passes: MAX_FINE_ALIGN_PASSES + 1,
         ..first
     };
     let err = net.estimate(&img, &k(), &too_many).unwrap_err().to_string();
     assert!(
-        err.contains("fine alignment rounds asked; at most"),
+        err.contains("fine alignment passes asked; at most"),
         "{err}"
     );
 }

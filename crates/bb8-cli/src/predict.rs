@@ -19,7 +19,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use bb8_candle::align::MAX_ALIGN_ROUNDS;
+use bb8_candle::align::{MAX_ALIGN_ROUNDS, MAX_FINE_ALIGN_PASSES};
 use bb8_candle::grades::{check_colour_grades, ColourGrade};
 use bb8_candle::json::{EstimateRecord, ImageRecord};
 use bb8_candle::pipeline::{MAX_ALIGNED_HYPOTHESES, MAX_CANDIDATES, MAX_RECENTRE_PASSES};
@@ -170,13 +170,13 @@ pub struct EstimateArgs {
     /// levels' (sessions 25 to 28's step, blind to an edge between two colours of one grey level)
     #[arg(long, value_enum, default_value_t = AlignGradientArg::Colour)]
     align_gradient: AlignGradientArg,
-    /// Rounds of a second, finer contour-alignment pass, 0 to 32 (not in the paper): from each
-    /// aligned pose, in a window 1.2 x its outline's box (finer pixels) with half the first steps;
-    /// its outline's support then picks among the aligned hypotheses. Needs alignment rounds.
-    /// Default: 0
+    /// Finer contour-alignment passes after the first, 0 to 4 (not in the paper): each of 8 rounds
+    /// from the pose of the pass before, in a window 1.1, 1.05, ... x the outline's box (finer
+    /// pixels) with first steps 1/2, 1/4, ... of the first pass's; the last pass's outline support
+    /// then picks among the aligned hypotheses. Needs alignment rounds. Default: 0
     #[arg(long, value_name = "N",
-          value_parser = clap::value_parser!(u16).range(0..=MAX_ALIGN_ROUNDS as i64))]
-    fine_align_rounds: Option<u16>,
+          value_parser = clap::value_parser!(u16).range(0..=MAX_FINE_ALIGN_PASSES as i64))]
+    fine_align_passes: Option<u16>,
     /// Hypotheses of each chosen location to align, 1 to 10 (not in the paper): its window scales
     /// and mirrorings, the verifier's most probable first, each refined, depth-stepped and aligned;
     /// the one whose outline the image's edges follow best is kept. Needs alignment rounds.
@@ -250,7 +250,7 @@ impl EstimateArgs {
             split_levels: self.split_levels,
             align_rounds,
             align_gradient: self.align_gradient.into(),
-            fine_align_rounds: self.fine_align_rounds.map_or(0, usize::from),
+            fine_align_passes: self.fine_align_passes.map_or(0, usize::from),
             aligned_hypotheses: match self.aligned_hypotheses {
                 Some(n) => usize::from(n),
                 None if align_rounds > 0 => net.recommended_aligned_hypotheses(),

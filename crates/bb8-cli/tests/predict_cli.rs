@@ -216,9 +216,9 @@ fn the_depth_step_moves_estimates_only_nearer_along_their_line_of_sight() {
         run(&["--align-gradient", "grey", "--align-rounds", "0"]),
         cover
     );
-    // No fine alignment pass by default; one moves the aligned poses.
-    assert_eq!(run(&["--fine-align-rounds", "0"]), aligned);
-    let fine = run(&["--fine-align-rounds", "8"]);
+    // No fine alignment passes by default; two move the aligned poses.
+    assert_eq!(run(&["--fine-align-passes", "0"]), aligned);
+    let fine = run(&["--fine-align-passes", "2"]);
     assert_eq!(fine.len(), aligned.len());
     assert_ne!(fine, aligned);
     // No colour grades by default; with them the set's verifier also
@@ -701,15 +701,15 @@ fn bad_inputs_are_one_line_errors() {
             "3 aligned hypotheses asked without alignment rounds",
         ),
         (
-            [&good[..], &["--fine-align-rounds", "33"]].concat(),
-            "--fine-align-rounds",
+            [&good[..], &["--fine-align-passes", "5"]].concat(),
+            "--fine-align-passes",
         ),
         (
             [
                 &no_refiners[..],
                 &[
-                    "--fine-align-rounds",
-                    "8",
+                    "--fine-align-passes",
+                    "2",
                     "--align-rounds",
                     "0",
                     "--json",
@@ -717,7 +717,7 @@ fn bad_inputs_are_one_line_errors() {
                 ],
             ]
             .concat(),
-            "8 fine alignment rounds asked without alignment rounds",
+            "2 fine alignment passes asked without alignment rounds",
         ),
     ] {
         fails(&dir, &args, needle, &keep);
