@@ -26,7 +26,7 @@
 //! - `pipeline/single_object_recommended_640x480`: the same frame with every
 //!   option the CLI defaults to for a set with a verifier and its meshes
 //!   (`Bb8::recommended_*`: 4 candidates, 3 window scales, the depth step,
-//!   24 alignment rounds of 3 hypotheses); the planted squares are not the
+//!   24 alignment rounds and 2 fine passes of 3 hypotheses); the planted squares are not the
 //!   ape's silhouette, so the alignment's path, not its cost per round, is
 //!   unlike a real frame's.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -246,6 +246,7 @@ fn bench_pipeline(c: &mut Criterion) {
         window_scales: ape_v.recommended_window_scales(),
         align_rounds: ape_v.recommended_align_rounds(),
         aligned_hypotheses: ape_v.recommended_aligned_hypotheses(),
+        fine_align_passes: ape_v.recommended_fine_align_passes(),
         ..EstimateOptions::default()
     };
     assert_eq!(recommended.aligned_hypotheses, 3);

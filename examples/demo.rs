@@ -119,6 +119,7 @@ fn run(o: &Options) -> Result<(), String> {
                     window_scales: net.recommended_window_scales(),
                     align_rounds: net.recommended_align_rounds(),
                     aligned_hypotheses: net.recommended_aligned_hypotheses(),
+                    fine_align_passes: net.recommended_fine_align_passes(),
                     ..EstimateOptions::default()
                 },
             )

@@ -334,6 +334,13 @@ impl Default for EstimateOptions {
 /// scored above 8 and 16, and 32 no better (training log "Session 25").
 pub const RECOMMENDED_ALIGN_ROUNDS: usize = 24;
 
+/// Fine contour-alignment passes [`Bb8::recommended_fine_align_passes`]
+/// gives a set with its objects' meshes: on the held-out synthetic tuning
+/// frames two (windows 1.1× and 1.05× the silhouette, steps 1/2 and 1/4)
+/// scored above one, and on the twelve held-out columns raised the mean
+/// AR_MSPD from 0.5628 to 0.5759 (training log "Session 30").
+pub const RECOMMENDED_FINE_ALIGN_PASSES: usize = 2;
+
 /// Hypotheses of the chosen location that [`Bb8::recommended_aligned_hypotheses`]
 /// gives a set with a verifier and its objects' meshes: on the held-out
 /// synthetic tuning frames 3 scored above 2, 4 and 6 (training log
@@ -595,6 +602,19 @@ impl Bb8 {
     pub fn recommended_align_rounds(&self) -> usize {
         if self.has_every_mesh() {
             RECOMMENDED_ALIGN_ROUNDS
+        } else {
+            0
+        }
+    }
+
+    /// [`RECOMMENDED_FINE_ALIGN_PASSES`] for a set with every object's mesh
+    /// (the passes render it), 0 otherwise. On the twelve held-out synthetic
+    /// LM-O columns with the shipped set and the other recommendations it
+    /// raised the mean AR_MSPD from 0.5628 to 0.5759 (README, "Fine
+    /// alignment passes").
+    pub fn recommended_fine_align_passes(&self) -> usize {
+        if self.has_every_mesh() {
+            RECOMMENDED_FINE_ALIGN_PASSES
         } else {
             0
         }

@@ -874,6 +874,13 @@ fn the_fine_alignment_passes_follow_the_first() {
         err.contains("fine alignment passes asked; at most"),
         "{err}"
     );
+    // Recommended only for a set with its meshes.
+    assert_eq!(
+        net.recommended_fine_align_passes(),
+        bb8_candle::pipeline::RECOMMENDED_FINE_ALIGN_PASSES
+    );
+    let old = Bb8::from_file(&fixture("valid_v1_0_no_mesh.safetensors")).unwrap();
+    assert_eq!(old.recommended_fine_align_passes(), 0);
 }
 
 /// Several aligned hypotheses: each window scale's pose is aligned and the

@@ -173,7 +173,8 @@ pub struct EstimateArgs {
     /// Finer contour-alignment passes after the first, 0 to 4 (not in the paper): each of 8 rounds
     /// from the pose of the pass before, in a window 1.1, 1.05, ... x the outline's box (finer
     /// pixels) with first steps 1/2, 1/4, ... of the first pass's; the last pass's outline support
-    /// then picks among the aligned hypotheses. Needs alignment rounds. Default: 0
+    /// then picks among the aligned hypotheses. Needs alignment rounds. Default: 2 when aligning
+    /// with a set that holds the meshes, else 0
     #[arg(long, value_name = "N",
           value_parser = clap::value_parser!(u16).range(0..=MAX_FINE_ALIGN_PASSES as i64))]
     fine_align_passes: Option<u16>,
@@ -250,7 +251,11 @@ impl EstimateArgs {
             split_levels: self.split_levels,
             align_rounds,
             align_gradient: self.align_gradient.into(),
-            fine_align_passes: self.fine_align_passes.map_or(0, usize::from),
+            fine_align_passes: match self.fine_align_passes {
+                Some(n) => usize::from(n),
+                None if align_rounds > 0 => net.recommended_fine_align_passes(),
+                None => 0,
+            },
             aligned_hypotheses: match self.aligned_hypotheses {
                 Some(n) => usize::from(n),
                 None if align_rounds > 0 => net.recommended_aligned_hypotheses(),

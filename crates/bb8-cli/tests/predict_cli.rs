@@ -216,11 +216,12 @@ fn the_depth_step_moves_estimates_only_nearer_along_their_line_of_sight() {
         run(&["--align-gradient", "grey", "--align-rounds", "0"]),
         cover
     );
-    // No fine alignment passes by default; two move the aligned poses.
-    assert_eq!(run(&["--fine-align-passes", "0"]), aligned);
-    let fine = run(&["--fine-align-passes", "2"]);
-    assert_eq!(fine.len(), aligned.len());
-    assert_ne!(fine, aligned);
+    // Two fine alignment passes by default; none leaves the first pass's
+    // poses elsewhere.
+    assert_eq!(run(&["--fine-align-passes", "2"]), aligned);
+    let coarse = run(&["--fine-align-passes", "0"]);
+    assert_eq!(coarse.len(), aligned.len());
+    assert_ne!(coarse, aligned);
     // No colour grades by default; with them the set's verifier also
     // chooses among the graded frames' candidates.
     assert_eq!(run(&["--colour-grades", "none"]), aligned);
