@@ -338,7 +338,8 @@ pub const RECOMMENDED_ALIGN_ROUNDS: usize = 24;
 /// gives a set with its objects' meshes: on the held-out synthetic tuning
 /// frames two (windows 1.1× and 1.05× the silhouette, steps 1/2 and 1/4)
 /// scored above one, and on the twelve held-out columns raised the mean
-/// AR_MSPD from 0.5628 to 0.5759 (training log "Session 30").
+/// AR_MSPD from 0.5628 to 0.5759 (training log "Session 30"); three and
+/// four scored a little higher there, far less than a new default needs.
 pub const RECOMMENDED_FINE_ALIGN_PASSES: usize = 2;
 
 /// Hypotheses of the chosen location that [`Bb8::recommended_aligned_hypotheses`]
