@@ -15,7 +15,7 @@ use std::hint::black_box;
 use std::path::Path;
 
 use bb8_candle::align::{
-    align_contour, align_contour_pass, AlignGradient, AlignPass, AlignScratch, ALIGN_WINDOW_PX,
+    align_contour, align_fine_passes, AlignGradient, AlignScratch, ALIGN_WINDOW_PX,
 };
 use bb8_candle::mesh::ObjectMesh;
 use bb8_candle::{Bb8, ImageRgb8};
@@ -87,26 +87,21 @@ fn bench_align(c: &mut Criterion) {
     )
     .unwrap()
     .unwrap();
-    for passes in [1u32, 2] {
+    for passes in [1usize, 2] {
         group.bench_function(BenchmarkId::new("fine", passes), |b| {
             b.iter(|| {
-                let mut pose = first.pose;
-                for level in 1..=passes {
-                    let pass = AlignPass::fine(level);
-                    let a = align_contour_pass(
+                black_box(
+                    align_fine_passes(
                         mesh,
-                        &pose,
+                        &first.pose,
                         &k,
                         &image,
-                        &pass,
+                        passes,
                         AlignGradient::Colour,
                         &mut scratch,
                     )
-                    .unwrap()
-                    .unwrap();
-                    pose = a.pose;
-                }
-                black_box(pose)
+                    .unwrap(),
+                )
             })
         });
     }

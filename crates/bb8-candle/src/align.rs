@@ -288,6 +288,31 @@ impl AlignPass {
     }
 }
 
+/// The fine passes `1..=passes` ([`AlignPass::fine`]) after a first pass
+/// that left `pose`, each from the pose the one before left (a pass with
+/// nothing to align, `None`, leaves it as it was). Returns the last pass
+/// that aligned, whose pose is the final one, or `None` when none did.
+/// Errors as [`align_contour_pass`].
+pub fn align_fine_passes(
+    mesh: &ObjectMesh,
+    pose: &ObjToCam,
+    k: &Intrinsics,
+    image: &ImageRgb8<'_>,
+    passes: usize,
+    gradient: AlignGradient,
+    scratch: &mut AlignScratch,
+) -> Result<Option<Alignment>> {
+    let mut last: Option<Alignment> = None;
+    for level in (1..).take(passes) {
+        let from = last.map_or(*pose, |a| a.pose);
+        let pass = AlignPass::fine(level);
+        if let Some(a) = align_contour_pass(mesh, &from, k, image, &pass, gradient, scratch)? {
+            last = Some(a);
+        }
+    }
+    Ok(last)
+}
+
 /// [`align_contour`] with the rounds, the window's margin and the first
 /// steps of `pass`. Errors as there, and for a margin or a step scale that
 /// is not finite and positive.
@@ -553,10 +578,12 @@ mod tests {
         let mut scratch = AlignScratch::default();
         let gradient = AlignGradient::Colour;
         let pass = |pose: &ObjToCam, pass: &AlignPass, scratch: &mut AlignScratch| {
-            align_contour_pass(&mesh, pose, &k(), &image, pass, gradient, scratch).unwrap()
+            align_contour_pass(&mesh, pose, &k(), &image, pass, gradient, scratch)
         };
         // The first pass is `align_contour`.
-        let first = pass(&off_pose(), &AlignPass::first(24), &mut scratch).unwrap();
+        let first = pass(&off_pose(), &AlignPass::first(24), &mut scratch)
+            .unwrap()
+            .unwrap();
         assert_eq!(
             align_contour(&mesh, &off_pose(), &k(), &image, 24, gradient, &mut scratch).unwrap(),
             Some(first)
@@ -572,7 +599,9 @@ mod tests {
                 "{p:?}"
             );
         }
-        let fine = pass(&first.pose, &AlignPass::fine(1), &mut scratch).unwrap();
+        let fine = pass(&first.pose, &AlignPass::fine(1), &mut scratch)
+            .unwrap()
+            .unwrap();
         assert!(fine.support_after >= fine.support_before);
         assert!(fine.evaluations > 1 && fine.evaluations <= 1 + FINE_ALIGN_ROUNDS * 12);
         let (a, b) = (
@@ -594,17 +623,7 @@ mod tests {
                     ..AlignPass::fine(1)
                 },
             ] {
-                let err = align_contour_pass(
-                    &mesh,
-                    &first.pose,
-                    &k(),
-                    &image,
-                    &p,
-                    gradient,
-                    &mut scratch,
-                )
-                .unwrap_err()
-                .to_string();
+                let err = pass(&first.pose, &p, &mut scratch).unwrap_err().to_string();
                 assert!(err.contains("must be finite and positive"), "{err}");
             }
         }

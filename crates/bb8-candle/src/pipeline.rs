@@ -33,7 +33,7 @@ use bb8_core::{
 use candle_core::{Device, Module, Tensor};
 
 use crate::align::{
-    align_contour, align_contour_pass, AlignGradient, AlignPass, AlignScratch, MAX_ALIGN_ROUNDS,
+    align_contour, align_fine_passes, AlignGradient, AlignScratch, MAX_ALIGN_ROUNDS,
     MAX_FINE_ALIGN_PASSES,
 };
 use crate::grades::{check_colour_grades, ColourGrade};
@@ -276,8 +276,9 @@ pub struct EstimateOptions {
     /// Finer contour-alignment passes after the first (0 to
     /// [`crate::align::MAX_FINE_ALIGN_PASSES`]; default 0: none): pass `i`
     /// is [`crate::align::AlignPass::fine`]`(i)`, from the pose of the pass
-    /// before it, in a tighter window with smaller steps. The last pass's
-    /// support then tells the hypotheses apart
+    /// before it, in a tighter window with smaller steps
+    /// ([`crate::align::align_fine_passes`]). The last pass's support then
+    /// tells the hypotheses apart
     /// ([`EstimateOptions::aligned_hypotheses`]). Needs `align_rounds` > 0.
     /// Not in the paper.
     pub fine_align_passes: usize,
@@ -1643,19 +1644,17 @@ impl Bb8 {
             )? {
                 refined.pose = a.pose;
                 support = Some(a.support_after);
-                for level in (1..).take(opts.fine_align_passes) {
-                    if let Some(f) = align_contour_pass(
-                        mesh,
-                        &refined.pose,
-                        k,
-                        image,
-                        &AlignPass::fine(level),
-                        opts.align_gradient,
-                        align_scratch,
-                    )? {
-                        refined.pose = f.pose;
-                        support = Some(f.support_after);
-                    }
+                if let Some(f) = align_fine_passes(
+                    mesh,
+                    &refined.pose,
+                    k,
+                    image,
+                    opts.fine_align_passes,
+                    opts.align_gradient,
+                    align_scratch,
+                )? {
+                    refined.pose = f.pose;
+                    support = Some(f.support_after);
                 }
             }
             pnp_s += t0.elapsed().as_secs_f64();
