@@ -1633,29 +1633,34 @@ impl Bb8 {
         if opts.align_rounds > 0 {
             let t0 = Instant::now();
             let mesh = self.mesh_of(obj.info.obj_id, "contour alignment renders")?;
-            if let Some(a) = align_contour(
+            let gradient = opts.align_gradient;
+            let first = align_contour(
                 mesh,
                 &refined.pose,
                 k,
                 image,
                 opts.align_rounds,
-                opts.align_gradient,
+                gradient,
                 align_scratch,
-            )? {
-                refined.pose = a.pose;
-                support = Some(a.support_after);
-                if let Some(f) = align_fine_passes(
+            )?;
+            // The fine passes start from the first pass's pose; the last
+            // pass that aligned gives the pose and its support.
+            let last = match first {
+                Some(a) => align_fine_passes(
                     mesh,
-                    &refined.pose,
+                    &a.pose,
                     k,
                     image,
                     opts.fine_align_passes,
-                    opts.align_gradient,
+                    gradient,
                     align_scratch,
-                )? {
-                    refined.pose = f.pose;
-                    support = Some(f.support_after);
-                }
+                )?
+                .or(Some(a)),
+                None => None,
+            };
+            if let Some(a) = last {
+                refined.pose = a.pose;
+                support = Some(a.support_after);
             }
             pnp_s += t0.elapsed().as_secs_f64();
         }
