@@ -15,6 +15,14 @@
 //! outline ([`outline_support_max`]) rises, and halving the steps when none does.
 //! Finer passes ([`AlignPass::fine`]) may follow from the first pass's
 //! pose, each in a tighter window with smaller steps than the one before.
+//!
+//! With `RAYON_NUM_THREADS` > 1 the twelve poses of a round are rendered
+//! and scored on rayon's pool, each into its own buffers of the
+//! [`AlignScratch`], and the best is picked in the same order: the same
+//! alignment to the bit (`tests/align_threads.rs`), in about half the time
+//! on two cores. This is what makes a single object fast on a phone's
+//! several cores; a frame of several objects already runs its objects in
+//! parallel.
 
 use bb8_core::box_depth::silhouette_box_px;
 use bb8_core::nalgebra::{Rotation3, Vector3};
@@ -81,7 +89,10 @@ pub enum AlignGradient {
     Colour,
 }
 
-/// Reusable buffers of [`align_contour`] (grown, never shrunk).
+/// Reusable buffers of [`align_contour`] (grown, never shrunk): the
+/// window's gradient, and a silhouette render's mask and vertex stage, one
+/// per pose of a round when they are scored in parallel (twelve 128 × 128
+/// masks and vertex buffers, about 0.7 MB for a mesh of 1400 vertices).
 #[derive(Debug, Default)]
 pub struct AlignScratch {
     rgb: Vec<u8>,
@@ -92,9 +103,20 @@ pub struct AlignScratch {
     fields: [(Vec<f32>, Vec<f32>); 3],
     /// The blur's field between its two passes.
     blur: Vec<f32>,
+    /// One set per pose of a round when they are scored in parallel (the
+    /// first alone otherwise).
+    renders: Vec<RenderBuffers>,
+}
+
+/// The buffers of one silhouette render of the search.
+#[derive(Debug, Default)]
+struct RenderBuffers {
     mask: Vec<u8>,
     vertices: Vec<VertexScratch>,
 }
+
+/// Poses scored per round: the six changes, both ways.
+const ROUND_POSES: usize = 12;
 
 /// What [`align_contour`] did.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -371,17 +393,24 @@ pub fn align_contour_pass(
     let all: [(&[f32], &[f32]); 3] =
         core::array::from_fn(|c| (sc.fields[c].0.as_slice(), sc.fields[c].1.as_slice()));
     let fields = &all[..channels];
-    sc.mask.resize(size * size, 0);
-    sc.vertices
-        .resize(mesh.positions_mm().len(), VertexScratch::default());
+    // A round's poses on rayon's pool when it has more than one thread
+    // (the same switch as the objects of a frame): each has its own
+    // buffers, and the best is picked in the same order either way.
+    let parallel = candle_core::utils::get_num_threads() > 1;
+    let sets = if parallel { ROUND_POSES } else { 1 };
+    sc.renders
+        .resize_with(sets.max(sc.renders.len()), Default::default);
+    for r in &mut sc.renders[..sets] {
+        r.mask.resize(size * size, 0);
+        r.vertices
+            .resize(mesh.positions_mm().len(), VertexScratch::default());
+    }
     let mesh_ref = mesh.mesh_ref()?;
-    let mut evaluations = 0usize;
-    let mut support = |p: &ObjToCam| -> Result<Option<f32>> {
-        evaluations += 1;
-        sc.mask.fill(0);
+    let support = |p: &ObjToCam, r: &mut RenderBuffers| -> Result<Option<f32>> {
+        r.mask.fill(0);
         let mut t = RenderTarget::new(size, size)
-            .with_mask(&mut sc.mask)
-            .with_vertex_scratch(&mut sc.vertices);
+            .with_mask(&mut r.mask)
+            .with_vertex_scratch(&mut r.vertices);
         // A closed mesh's front faces cover its whole silhouette: the back
         // faces, about half, need no rasterising.
         let cfg = RenderConfig::default().culling(Culling::Back);
@@ -391,11 +420,13 @@ pub fn align_contour_pass(
             Err(GeomError::BehindCamera) => return Ok(None),
             Err(e) => return Err(e.into()),
         }
-        Ok(outline_support_max(&sc.mask, fields, size))
+        Ok(outline_support_max(&r.mask, fields, size))
     };
-    let Some(before) = support(pose)? else {
+    let renders = &mut sc.renders[..sets];
+    let Some(before) = support(pose, &mut renders[0])? else {
         return Ok(None);
     };
+    let mut evaluations = 1usize;
     let mut steps = [
         SHIFT_STEP_FRACTION * longest,
         SHIFT_STEP_FRACTION * longest,
@@ -407,14 +438,30 @@ pub fn align_contour_pass(
     .map(|s| s * pass.step_scale);
     let (mut best, mut best_support, mut halvings) = (*pose, before, 0usize);
     for _ in 0..rounds {
+        // Each change both ways, in this order.
+        let poses: [ObjToCam; ROUND_POSES] = core::array::from_fn(|j| {
+            let sign = if j % 2 == 0 { 1.0 } else { -1.0 };
+            perturbed(&best, k, j / 2, sign * steps[j / 2])
+        });
+        let mut scored: [Result<Option<f32>>; ROUND_POSES] = core::array::from_fn(|_| Ok(None));
+        if parallel {
+            use rayon::prelude::*;
+            scored
+                .par_iter_mut()
+                .zip(renders.par_iter_mut())
+                .zip(poses.par_iter())
+                .for_each(|((out, r), p)| *out = support(p, r));
+        } else {
+            for (out, p) in scored.iter_mut().zip(&poses) {
+                *out = support(p, &mut renders[0]);
+            }
+        }
+        evaluations += ROUND_POSES;
         let mut round_best: Option<(ObjToCam, f32)> = None;
-        for (axis, &step) in steps.iter().enumerate() {
-            for sign in [1.0, -1.0] {
-                let p = perturbed(&best, k, axis, sign * step);
-                if let Some(s) = support(&p)? {
-                    if s > round_best.map_or(best_support, |(_, b)| b) {
-                        round_best = Some((p, s));
-                    }
+        for (p, s) in poses.iter().zip(scored) {
+            if let Some(s) = s? {
+                if s > round_best.map_or(best_support, |(_, b)| b) {
+                    round_best = Some((*p, s));
                 }
             }
         }
