@@ -9,6 +9,8 @@
 //! (`--fine-align-passes N`) from the 24 colour rounds' pose.
 //! For scale, `render_mask_128/{all,back_culled}` is one of the renders each
 //! round makes twelve of, with every face and with back faces culled.
+//! `RAYON_NUM_THREADS=1` times one core; with more threads a round's twelve
+//! poses are scored in parallel (the same alignment).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::hint::black_box;
