@@ -148,17 +148,23 @@ pub(crate) fn outline_sum_max(
                 let (mx, my, m) = norms[(9 * (ix + 4) + iy + 4) as usize];
                 if m > 0.0 {
                     let i = v * size + u;
-                    let across = fields
-                        .iter()
-                        .map(|(gx, gy)| (gx[i] * mx + gy[i] * my).abs())
-                        .fold(0.0f32, f32::max);
-                    along += f64::from(across / m);
+                    along += f64::from(across_normal(fields, i, mx, my) / m);
                     outline += 1;
                 }
             }
         }
     }
     Some((along, outline))
+}
+
+/// The largest over `fields` of the gradient at pixel `i` projected on the
+/// outline's direction `(mx, my)`, in absolute value.
+#[inline]
+fn across_normal(fields: &[(&[f32], &[f32])], i: usize, mx: f32, my: f32) -> f32 {
+    fields
+        .iter()
+        .map(|(gx, gy)| (gx[i] * mx + gy[i] * my).abs())
+        .fold(0.0f32, f32::max)
 }
 
 /// For each Sobel gradient ×8 `(ix, iy)` of a 0/1 mask (−4..=4 each), at
@@ -254,11 +260,7 @@ mod tests {
                 let m = mx.hypot(my);
                 if m > 0.0 {
                     let i = v * size + u;
-                    let across = fields
-                        .iter()
-                        .map(|(gx, gy)| (gx[i] * mx + gy[i] * my).abs())
-                        .fold(0.0f32, f32::max);
-                    along += f64::from(across / m);
+                    along += f64::from(across_normal(fields, i, mx, my) / m);
                     outline += 1;
                 }
             }

@@ -28,19 +28,12 @@ fn one_and_two_threads_align_to_the_same_pose() {
     let mut rgb: Vec<u8> = (0..640 * 480 * 3u64)
         .map(|i| (((i / 3) % 640 / 16 + (i / 3) / 640 / 16) * 37 % 200 + i % 3 * 20) as u8)
         .collect();
-    let (mut depth, mut mask) = (vec![0f32; 640 * 480], vec![0u8; 640 * 480]);
+    let mut depth = vec![0f32; 640 * 480];
     let mut t = RenderTarget::new(640, 480)
         .with_rgb(&mut rgb)
-        .with_depth(&mut depth)
-        .with_mask(&mut mask);
-    render(
-        &mesh.mesh_ref().unwrap(),
-        &truth,
-        &k,
-        &mut t,
-        &RenderConfig::default(),
-    )
-    .unwrap();
+        .with_depth(&mut depth);
+    let cfg = RenderConfig::default();
+    render(&mesh.mesh_ref().unwrap(), &truth, &k, &mut t, &cfg).unwrap();
     let image = ImageRgb8::new(&rgb, 640, 480).unwrap();
     let off = ObjToCam::new(
         Rotation3::new(Vector3::new(0.03, -0.03, 0.02)) * truth.cam_r_obj,
