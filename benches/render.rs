@@ -5,8 +5,11 @@
 //! clears the buffers and renders, with a per-vertex scratch (each vertex
 //! projected once); ids: `mask` (mask only), `mask_depth` (depth-tested
 //! mask), `colour` (mask, depth and shaded vertex colours),
-//! `colour_backcull` (the same with back faces culled) and
-//! `mask_no_scratch` (mask only, vertices projected per triangle).
+//! `colour_backcull` (the same with back faces culled),
+//! `mask_no_scratch` (mask only, vertices projected per triangle),
+//! `mask_backcull` (mask only, back faces culled) and `silhouette` (the same
+//! pixels from the contour alone, `render_silhouette`, as the contour
+//! alignment renders them).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::hint::black_box;
@@ -15,7 +18,8 @@ use std::path::Path;
 use bb8_core::nalgebra::{Rotation3, Vector3};
 use bb8_core::window::window_for_box;
 use bb8_core::{
-    render, Box2, Culling, Intrinsics, MeshRef, ObjToCam, RenderConfig, RenderTarget, VertexScratch,
+    face_neighbours, render, render_silhouette, Box2, Culling, HalfEdge, Intrinsics, MeshRef,
+    ObjToCam, RenderConfig, RenderTarget, SilhouetteTarget, VertexScratch,
 };
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 
@@ -55,12 +59,13 @@ fn bench_render(c: &mut Criterion) {
     let (mut mask, mut depth, mut rgb) = (vec![0u8; n], vec![0f32; n], vec![0u8; 3 * n]);
     let mut group = c.benchmark_group(format!("render/obj_000001_{WINDOW_PX}x{WINDOW_PX}"));
     let mut scratch = vec![VertexScratch::default(); mesh.positions_mm.len()];
-    let cases: [(&str, bool, bool, Culling, bool); 5] = [
+    let cases: [(&str, bool, bool, Culling, bool); 6] = [
         ("mask", false, false, Culling::None, true),
         ("mask_depth", true, false, Culling::None, true),
         ("colour", true, true, Culling::None, true),
         ("colour_backcull", true, true, Culling::Back, true),
         ("mask_no_scratch", false, false, Culling::None, false),
+        ("mask_backcull", false, false, Culling::Back, true),
     ];
     for (name, with_depth, with_rgb, culling, with_scratch) in cases {
         let cfg = RenderConfig::default().culling(culling);
@@ -81,6 +86,34 @@ fn bench_render(c: &mut Criterion) {
             })
         });
     }
+    // The back-culled mask just rendered is what the contour gives.
+    let culled = mask.clone();
+    let mut neighbours = vec![[0; 3]; mesh.faces.len()];
+    let mut half_edges = vec![HalfEdge::default(); 3 * mesh.faces.len()];
+    face_neighbours(&mref, &mut half_edges, &mut neighbours).unwrap();
+    let (mut screen, mut front) = (
+        vec![[0; 2]; mesh.positions_mm.len()],
+        vec![false; mesh.faces.len()],
+    );
+    let mut winding = vec![0; n];
+    let cfg = RenderConfig::default();
+    group.bench_function(BenchmarkId::from_parameter("silhouette"), |b| {
+        b.iter(|| {
+            let mut t = SilhouetteTarget::new(
+                WINDOW_PX,
+                WINDOW_PX,
+                &mut mask,
+                &mut screen,
+                &mut front,
+                &mut winding,
+            );
+            black_box(render_silhouette(&mref, &neighbours, &pose, &kw, &mut t, &cfg).unwrap())
+        })
+    });
+    assert!(
+        mask == culled,
+        "the contour silhouette differs from the culled render"
+    );
     group.finish();
     let covered = mask.iter().filter(|&&m| m != 0).count();
     println!(

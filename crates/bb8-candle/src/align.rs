@@ -26,7 +26,7 @@
 
 use bb8_core::box_depth::silhouette_box_px;
 use bb8_core::nalgebra::{Rotation3, Vector3};
-use bb8_core::render::{render, Culling, RenderConfig, RenderTarget, VertexScratch};
+use bb8_core::render::{render_silhouette, RenderConfig, SilhouetteTarget};
 use bb8_core::resample::resample_rgb8;
 use bb8_core::window::Window;
 use bb8_core::{GeomError, Intrinsics, ObjToCam};
@@ -108,11 +108,14 @@ pub struct AlignScratch {
     renders: Vec<RenderBuffers>,
 }
 
-/// The buffers of one silhouette render of the search.
+/// The buffers of one silhouette render of the search
+/// ([`render_silhouette`]).
 #[derive(Debug, Default)]
 struct RenderBuffers {
     mask: Vec<u8>,
-    vertices: Vec<VertexScratch>,
+    screen: Vec<[i32; 2]>,
+    front: Vec<bool>,
+    winding: Vec<i32>,
 }
 
 /// Poses scored per round: the six changes, both ways.
@@ -402,19 +405,26 @@ pub fn align_contour_pass(
         .resize_with(sets.max(sc.renders.len()), Default::default);
     for r in &mut sc.renders[..sets] {
         r.mask.resize(size * size, 0);
-        r.vertices
-            .resize(mesh.positions_mm().len(), VertexScratch::default());
+        r.winding.resize(size * size, 0);
+        r.screen.resize(mesh.positions_mm().len(), [0; 2]);
+        r.front.resize(mesh.faces().len(), false);
     }
     let mesh_ref = mesh.mesh_ref()?;
     let support = |p: &ObjToCam, r: &mut RenderBuffers| -> Result<Option<f32>> {
-        r.mask.fill(0);
-        let mut t = RenderTarget::new(size, size)
-            .with_mask(&mut r.mask)
-            .with_vertex_scratch(&mut r.vertices);
+        let mut t = SilhouetteTarget::new(
+            size,
+            size,
+            &mut r.mask,
+            &mut r.screen,
+            &mut r.front,
+            &mut r.winding,
+        );
         // A closed mesh's front faces cover its whole silhouette: the back
-        // faces, about half, need no rasterising.
-        let cfg = RenderConfig::default().culling(Culling::Back);
-        match render(&mesh_ref, p, &k_win, &mut t, &cfg) {
+        // faces, about half, need no rasterising, and of the front faces
+        // only the contour (the same pixels as `render` with back faces
+        // culled).
+        let cfg = RenderConfig::default();
+        match render_silhouette(&mesh_ref, mesh.face_neighbours(), p, &k_win, &mut t, &cfg) {
             Ok(_) => {}
             // A change that puts a vertex behind the camera is not taken.
             Err(GeomError::BehindCamera) => return Ok(None),
@@ -488,6 +498,7 @@ mod tests {
     use super::*;
 
     use bb8_core::nalgebra::Point3;
+    use bb8_core::render::{render, RenderTarget};
 
     /// An 80 × 50 × 36 mm box (no symmetry that a small turn would hide).
     fn box_mesh() -> ObjectMesh {

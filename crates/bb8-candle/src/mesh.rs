@@ -9,7 +9,7 @@
 //! time (which reads it back) render exactly the same numbers.
 
 use bb8_core::nalgebra::Point3;
-use bb8_core::render::MeshRef;
+use bb8_core::render::{face_neighbours, HalfEdge, MeshRef};
 use bb8_core::Bbox3;
 
 use crate::{Error, Result};
@@ -41,6 +41,9 @@ pub struct ObjectMesh {
     positions_mm: Vec<Point3<f64>>,
     faces: Vec<[u32; 3]>,
     colors_rgb: Option<Vec<[u8; 3]>>,
+    /// The faces across each face's edges, for contour silhouettes
+    /// ([`bb8_core::face_neighbours`]).
+    neighbours: Vec<[u32; 3]>,
 }
 
 impl ObjectMesh {
@@ -85,15 +88,20 @@ impl ObjectMesh {
                 return Err(bad(format!("{} colours for {n} vertices", c.len())));
             }
         }
-        let positions_mm = vertices_mm
+        let positions_mm: Vec<Point3<f64>> = vertices_mm
             .iter()
             .map(|p| Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])))
             .collect();
+        let mut neighbours = vec![[0; 3]; faces.len()];
+        let mut half_edges = vec![HalfEdge::default(); 3 * faces.len()];
+        let mesh = MeshRef::new(&positions_mm, &faces)?;
+        face_neighbours(&mesh, &mut half_edges, &mut neighbours)?;
         Ok(Self {
             vertices_mm,
             positions_mm,
             faces,
             colors_rgb,
+            neighbours,
         })
     }
 
@@ -125,6 +133,13 @@ impl ObjectMesh {
     /// Triangles (vertex index triples).
     pub fn faces(&self) -> &[[u32; 3]] {
         &self.faces
+    }
+
+    /// For each face, the face across each of its edges, or
+    /// [`bb8_core::render::NO_NEIGHBOUR`] ([`bb8_core::face_neighbours`]):
+    /// the table [`bb8_core::render_silhouette`] takes.
+    pub fn face_neighbours(&self) -> &[[u32; 3]] {
+        &self.neighbours
     }
 
     /// Vertex colours (8-bit RGB), if the mesh has them.

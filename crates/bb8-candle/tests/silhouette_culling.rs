@@ -3,7 +3,9 @@
 //! it crosses a front face (and a back one, whichever way it is wound). The
 //! shipped set's meshes are simplified by vertex clustering, which can open
 //! small holes; checked here to change at most a few pixels of the
-//! silhouette, at poses all round each object.
+//! silhouette, at poses all round each object. The alignment takes the
+//! culled silhouette from its contour alone (`render_silhouette`, with the
+//! mesh's face-neighbour table): checked here to give the same pixels.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::Path;
@@ -11,12 +13,13 @@ use std::path::Path;
 use bb8_candle::bb8_core::nalgebra::{Rotation3, Vector3};
 use bb8_candle::bb8_core::window::window_for_box;
 use bb8_candle::bb8_core::{
-    render, Box2, Culling, Intrinsics, ObjToCam, RenderConfig, RenderTarget,
+    render, render_silhouette, Box2, Culling, Intrinsics, ObjToCam, RenderConfig, RenderTarget,
+    SilhouetteTarget,
 };
 use bb8_candle::Bb8;
 
 #[test]
-fn culled_and_full_silhouettes_of_the_shipped_meshes_agree() {
+fn culled_full_and_contour_silhouettes_of_the_shipped_meshes_agree() {
     let path =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/weights/bb8-lmo.safetensors");
     let net = Bb8::from_file(&path).unwrap();
@@ -47,6 +50,27 @@ fn culled_and_full_silhouettes_of_the_shipped_meshes_agree() {
                 out
             };
             let (full, culled) = (mask(Culling::None), mask(Culling::Back));
+            let mut contour = vec![9u8; size * size];
+            let mut screen = vec![[0; 2]; m.positions_mm().len()];
+            let mut front = vec![false; m.faces().len()];
+            let mut winding = vec![0; size * size];
+            let mut t = SilhouetteTarget::new(
+                size,
+                size,
+                &mut contour,
+                &mut screen,
+                &mut front,
+                &mut winding,
+            );
+            let cfg = RenderConfig::default();
+            let stats =
+                render_silhouette(&mesh, m.face_neighbours(), &pose, &kw, &mut t, &cfg).unwrap();
+            assert_eq!(contour, culled, "object {id} pose {i}");
+            // Most shared edges pair up: the front faces have three edges
+            // each, of which the contour is a small part (at most 15 % when
+            // this test was written).
+            let share = f64::from(stats.contour_edges) / f64::from(3 * stats.front_faces);
+            assert!(share < 0.2, "object {id} pose {i}: {stats:?}");
             let covered = full.iter().filter(|&&x| x > 0).count();
             assert!(covered > 1000, "object {id} pose {i}: {covered} px");
             let differ = full

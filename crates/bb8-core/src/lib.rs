@@ -52,8 +52,8 @@ pub use pose::{
     translation_error_mm, ObjToCam,
 };
 pub use render::{
-    render, Culling, Lighting, MeshRef, RenderConfig, RenderStats, RenderTarget, VertexScratch,
-    NEAR_PLANE_MM,
+    face_neighbours, render, render_silhouette, Culling, HalfEdge, Lighting, MeshRef, RenderConfig,
+    RenderStats, RenderTarget, SilhouetteStats, SilhouetteTarget, VertexScratch, NEAR_PLANE_MM,
 };
 pub use symmetry::{bop_symmetry_transforms, PoseRange, Reduced, Symmetry, SymmetryAxis};
 

@@ -31,9 +31,13 @@
 mod clip;
 mod raster;
 mod shade;
+mod silhouette;
 
 pub use raster::{VertexScratch, GUARD_BAND_PX, SUBPIXEL_BITS};
 pub use shade::{Lighting, DEFAULT_AMBIENT, DEFAULT_DIFFUSE};
+pub use silhouette::{
+    face_neighbours, render_silhouette, HalfEdge, SilhouetteStats, SilhouetteTarget, NO_NEIGHBOUR,
+};
 
 use nalgebra::{Point3, Vector3};
 
@@ -433,18 +437,7 @@ pub fn render(
     target: &mut RenderTarget<'_>,
     cfg: &RenderConfig,
 ) -> Result<RenderStats, GeomError> {
-    k.validate()?;
-    let r = pose.cam_r_obj.matrix();
-    let t = pose.cam_t_obj;
-    if !(r.iter().all(|v| v.is_finite()) && t.iter().all(|v| v.is_finite())) {
-        return Err(GeomError::NonFinite);
-    }
-    if !cfg.lighting.is_valid() {
-        return Err(GeomError::NonFinite);
-    }
-    if !(cfg.near_mm.is_finite() && cfg.near_mm > 0.0) {
-        return Err(GeomError::OutOfRange);
-    }
+    let frame = Frame::new(mesh, pose, k, cfg)?;
     target.validate()?;
     if let Some(scratch) = target.vertex_scratch.as_deref() {
         if scratch.len() < mesh.positions_mm.len() {
@@ -454,19 +447,6 @@ pub fn render(
             });
         }
     }
-
-    let frame = Frame {
-        mesh,
-        r: *r,
-        t,
-        k,
-        cfg,
-        shader: Shader::new(&cfg.lighting),
-        writes: Writes {
-            mask_value: cfg.mask_value,
-            object_id: cfg.object_id,
-        },
-    };
     Ok(if target.rgb.is_some() {
         frame.run::<true>(target)
     } else {
@@ -483,6 +463,44 @@ struct Frame<'m, 'c> {
     cfg: &'c RenderConfig,
     shader: Shader,
     writes: Writes,
+}
+
+impl<'m, 'c> Frame<'m, 'c> {
+    /// The render of `mesh` at `pose` through `k` with `cfg`, checked:
+    /// [`GeomError::BadIntrinsics`], [`GeomError::NonFinite`] for a
+    /// non-finite pose or lighting, [`GeomError::OutOfRange`] for a bad near
+    /// plane.
+    fn new(
+        mesh: &'m MeshRef<'m>,
+        pose: &ObjToCam,
+        k: &'c Intrinsics,
+        cfg: &'c RenderConfig,
+    ) -> Result<Self, GeomError> {
+        k.validate()?;
+        let r = pose.cam_r_obj.matrix();
+        let t = pose.cam_t_obj;
+        if !(r.iter().all(|v| v.is_finite()) && t.iter().all(|v| v.is_finite())) {
+            return Err(GeomError::NonFinite);
+        }
+        if !cfg.lighting.is_valid() {
+            return Err(GeomError::NonFinite);
+        }
+        if !(cfg.near_mm.is_finite() && cfg.near_mm > 0.0) {
+            return Err(GeomError::OutOfRange);
+        }
+        Ok(Self {
+            mesh,
+            r: *r,
+            t,
+            k,
+            cfg,
+            shader: Shader::new(&cfg.lighting),
+            writes: Writes {
+                mask_value: cfg.mask_value,
+                object_id: cfg.object_id,
+            },
+        })
+    }
 }
 
 impl Frame<'_, '_> {

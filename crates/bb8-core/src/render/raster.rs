@@ -50,6 +50,14 @@ pub(crate) struct Screen {
     iz: f32,
 }
 
+impl Screen {
+    /// The snapped position `[x, y]` \[1/2^[`SUBPIXEL_BITS`] px\].
+    #[inline]
+    pub(crate) fn xy(&self) -> [i32; 2] {
+        [self.x, self.y]
+    }
+}
+
 #[inline]
 fn snap(px: f64) -> i32 {
     let px = px.clamp(-GUARD_BAND_PX, GUARD_BAND_PX);
