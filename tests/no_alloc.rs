@@ -20,7 +20,9 @@ use bb8_core::components::{
 use bb8_core::metrics::{add, adi, adi_with_scratch, cm_deg, mspd, mssd, proj, re, te};
 use bb8_core::mirror::mirrored_intrinsics;
 use bb8_core::nalgebra::{Point2, Point3, Rotation3, Vector3};
-use bb8_core::render::VertexScratch;
+use bb8_core::render::{
+    face_neighbours, render_silhouette, HalfEdge, SilhouetteTarget, VertexScratch,
+};
 use bb8_core::resample::grid::GridPlan;
 use bb8_core::symmetry::ContinuousSymmetry;
 use bb8_core::window::{window_for_box, Window};
@@ -492,6 +494,43 @@ fn render_lmo_ape_into_128x128_buffers() {
             assert!(covered > n_px / 10, "{covered} pixels covered");
             assert_eq!(ids.iter().filter(|&&i| i == 1).count(), covered);
         }
+    }
+}
+
+#[test]
+fn contour_silhouette_of_the_lmo_ape() {
+    let mesh = bb8_data::read_ply(repo_path("assets/lmo/models/obj_000001.ply")).unwrap();
+    let m = MeshRef::new(&mesh.positions_mm, &mesh.faces).unwrap();
+    let faces = mesh.faces.len();
+    let mut half_edges = vec![HalfEdge::default(); 3 * faces];
+    let mut neighbours = vec![[0u32; 3]; faces];
+    assert_no_heap("face_neighbours", || {
+        face_neighbours(&m, &mut half_edges, &mut neighbours)
+    })
+    .unwrap();
+    let k = k_lmo();
+    let n_px = RENDER_PX * RENDER_PX;
+    let (mut mask, mut winding) = (vec![0u8; n_px], vec![0i32; n_px]);
+    let mut screen = vec![[0i32; 2]; mesh.vertex_count()];
+    let mut front = vec![false; faces];
+    for pose in poses() {
+        let uv = project_corners(&ape_box(), &pose, &k).unwrap();
+        let window = window_for_box(&Box2::from_points(&uv).unwrap(), 1.2, RENDER_PX).unwrap();
+        let kw = window.intrinsics(&k).unwrap();
+        let stats = assert_no_heap("render_silhouette", || {
+            let mut t = SilhouetteTarget::new(
+                RENDER_PX,
+                RENDER_PX,
+                &mut mask,
+                &mut screen,
+                &mut front,
+                &mut winding,
+            );
+            let cfg = RenderConfig::default();
+            render_silhouette(&m, &neighbours, black_box(&pose), &kw, &mut t, &cfg)
+        })
+        .unwrap();
+        assert!(stats.pixels as usize > n_px / 10, "{stats:?}");
     }
 }
 
