@@ -90,9 +90,10 @@ pub enum AlignGradient {
 }
 
 /// Reusable buffers of [`align_contour`] (grown, never shrunk): the
-/// window's gradient, and a silhouette render's mask and vertex stage, one
-/// per pose of a round when they are scored in parallel (twelve 128 × 128
-/// masks and vertex buffers, about 0.7 MB for a mesh of 1400 vertices).
+/// window's gradient, and a silhouette render's mask, row sums, projected
+/// vertices and facings, one set per pose of a round when they are scored
+/// in parallel (twelve sets of 128 × 128 buffers, about 1.1 MB for a mesh
+/// of 1400 vertices and 2800 faces).
 #[derive(Debug, Default)]
 pub struct AlignScratch {
     rgb: Vec<u8>,

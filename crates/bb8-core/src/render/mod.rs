@@ -3,7 +3,8 @@
 //! full image or a crop window, with no heap use.
 //!
 //! Pipeline per triangle: object → camera frame (`ObjToCam`), optional
-//! back- or front-face culling (3D facing test), Lambert shading (plus an
+//! back- or front-face culling (by the projected triangle's winding; for
+//! one the near plane or guard band cuts, by a 3D facing test), Lambert shading (plus an
 //! optional Blinn–Phong highlight) at the vertices, clipping against the
 //! near plane z = `near_mm` (and, for vertices projecting absurdly far,
 //! against a guard band), projection with the window's [`Intrinsics`], then
@@ -23,6 +24,10 @@
 //! BOP convention) and the id buffer tell which mesh each pixel shows. The
 //! mask marks every pixel a call covers, visible or not (the full
 //! silhouette); the visible part of object `i` is where the id buffer is `i`.
+//!
+//! [`render_silhouette`] gives the mask of a mesh's front faces, the same
+//! pixels as [`render`] with [`Culling::Back`], from the contour edges alone
+//! (the contour alignment's renders).
 //!
 //! Known limitations: no far plane (depth is f32 and only meshes in front of
 //! the near plane are drawn); one directional light; colours are 8-bit and
