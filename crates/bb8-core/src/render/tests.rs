@@ -44,15 +44,21 @@ fn render_all(
     o
 }
 
-fn mask_only(
+fn mask_only(mesh: &MeshRef<'_>, pose: &ObjToCam, k: &Intrinsics, size: (usize, usize)) -> Vec<u8> {
+    mask_with(mesh, pose, k, size, &RenderConfig::default())
+}
+
+/// A cleared mask alone, rendered with `cfg`.
+pub(super) fn mask_with(
     mesh: &MeshRef<'_>,
     pose: &ObjToCam,
     k: &Intrinsics,
     (w, h): (usize, usize),
+    cfg: &RenderConfig,
 ) -> Vec<u8> {
     let mut mask = vec![0; w * h];
     let mut t = RenderTarget::new(w, h).with_mask(&mut mask);
-    render(mesh, pose, k, &mut t, &RenderConfig::default()).unwrap();
+    render(mesh, pose, k, &mut t, cfg).unwrap();
     mask
 }
 

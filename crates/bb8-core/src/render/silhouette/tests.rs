@@ -195,19 +195,11 @@ fn soup(rng: &mut Rng, vertices: usize, faces: usize, size: f64) -> Mesh {
 }
 
 /// `render` with back faces culled into a cleared mask.
-fn reference(
-    mesh: &MeshRef<'_>,
-    pose: &ObjToCam,
-    k: &Intrinsics,
-    (w, h): (usize, usize),
-) -> Vec<u8> {
-    let mut mask = vec![0; w * h];
-    let mut t = RenderTarget::new(w, h).with_mask(&mut mask);
+fn reference(mesh: &MeshRef<'_>, pose: &ObjToCam, k: &Intrinsics, size: (usize, usize)) -> Vec<u8> {
     let cfg = RenderConfig::default()
         .culling(Culling::Back)
         .mask_value(255);
-    render(mesh, pose, k, &mut t, &cfg).unwrap();
-    mask
+    super::super::tests::mask_with(mesh, pose, k, size, &cfg)
 }
 
 /// The contour silhouette, every buffer filled with junk first.
