@@ -190,7 +190,7 @@ pub struct SilhouetteStats {
     pub front_faces: u32,
     /// Edges rasterised (those not shared by two front faces).
     pub contour_edges: u32,
-    /// Mask pixels set.
+    /// Mask pixels set (saturating at `u32::MAX`).
     pub pixels: u32,
     /// True when a vertex lay behind the near plane or past the guard band,
     /// so that the mask came from [`render`] (which clips such triangles).
@@ -245,7 +245,7 @@ pub fn render_silhouette(
         mask.fill(0);
         let mut t = RenderTarget::new(w, h).with_mask(mask);
         render(mesh, pose, k, &mut t, &cfg.culling(Culling::Back))?;
-        let pixels = mask.iter().filter(|&&m| m != 0).count() as u32;
+        let pixels = u32::try_from(mask.iter().filter(|&&m| m != 0).count()).unwrap_or(u32::MAX);
         return Ok(SilhouetteStats {
             pixels,
             through_render: true,
@@ -300,7 +300,8 @@ pub fn render_silhouette(
             m_row.fill(0);
             continue;
         }
-        stats.pixels += mask_row(m_row, w_row, value);
+        // Saturating: a 65536 × 65536 window has 2³² pixels.
+        stats.pixels = stats.pixels.saturating_add(mask_row(m_row, w_row, value));
     }
     Ok(stats)
 }
