@@ -17,7 +17,7 @@ use crate::Intrinsics;
 
 /// Sub-pixel precision of snapped vertices \[bits\]; Direct3D 11 uses 8.
 pub const SUBPIXEL_BITS: u32 = 8;
-const SUB: i64 = 1 << SUBPIXEL_BITS;
+pub(crate) const SUB: i64 = 1 << SUBPIXEL_BITS;
 const SUB_F: f64 = SUB as f64;
 
 /// Half-size of the guard band \[px\]: projected vertices must lie within
@@ -107,8 +107,19 @@ pub struct VertexScratch {
 /// i.e. faces the camera under the PLY/OpenGL winding rule.
 #[inline]
 pub(crate) fn signed_area(s: &[Screen; 3]) -> i64 {
-    let d = |i: usize| (s[i].x as i64 - s[0].x as i64, s[i].y as i64 - s[0].y as i64);
-    let ((x1, y1), (x2, y2)) = (d(1), d(2));
+    signed_area_xy(s[0].xy(), s[1].xy(), s[2].xy())
+}
+
+/// [`signed_area`] of snapped positions `[x, y]`.
+#[inline]
+pub(crate) fn signed_area_xy(a: [i32; 2], b: [i32; 2], c: [i32; 2]) -> i64 {
+    let d = |p: [i32; 2]| {
+        (
+            i64::from(p[0]) - i64::from(a[0]),
+            i64::from(p[1]) - i64::from(a[1]),
+        )
+    };
+    let ((x1, y1), (x2, y2)) = (d(b), d(c));
     x1 * y2 - y1 * x2
 }
 

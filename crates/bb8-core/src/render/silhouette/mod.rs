@@ -21,12 +21,10 @@
 //!
 //! The pairs come from [`face_neighbours`], once per mesh.
 
+use super::raster::{signed_area_xy, SUB};
 use super::{render, Culling, Frame, MeshRef, RenderConfig, RenderTarget, MAX_WINDOW_PX};
-use super::{IN_GUARD, NEAR_OK, SUBPIXEL_BITS};
+use super::{IN_GUARD, NEAR_OK};
 use crate::{GeomError, Intrinsics, ObjToCam};
-
-/// Sub-pixel steps per pixel.
-const SUB: i64 = 1 << SUBPIXEL_BITS;
 
 /// "No face across this edge" in a [`face_neighbours`] table: the mesh's
 /// border, or an edge that more than two faces have, or two faces that run
@@ -258,7 +256,7 @@ pub fn render_silhouette(
     for (f, tri) in front.iter_mut().zip(mesh.triangles) {
         let [a, b, c] = tri.map(|i| screen[i as usize]);
         // Facing the camera ⇔ counter-clockwise on screen (as in `render`).
-        *f = signed_area(a, b, c) < 0;
+        *f = signed_area_xy(a, b, c) < 0;
         stats.front_faces += u32::from(*f);
     }
     let front = &*front;
@@ -348,21 +346,6 @@ fn mask_row(mask: &mut [u8], winding: &[i32], value: u8) -> u32 {
         *out = if inside { value } else { 0 };
     }
     set
-}
-
-/// Twice the signed screen area of the snapped triangle `a, b, c`
-/// \[1/SUB² px²\] (as `raster::signed_area`): negative when it is
-/// counter-clockwise seen from the camera.
-#[inline]
-fn signed_area(a: [i32; 2], b: [i32; 2], c: [i32; 2]) -> i64 {
-    let d = |p: [i32; 2]| {
-        (
-            i64::from(p[0]) - i64::from(a[0]),
-            i64::from(p[1]) - i64::from(a[1]),
-        )
-    };
-    let ((x1, y1), (x2, y2)) = (d(b), d(c));
-    x1 * y2 - y1 * x2
 }
 
 /// The smallest integer ≥ `n / d` (`d` > 0).
