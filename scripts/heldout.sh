@@ -4,6 +4,9 @@
 #                                                            segmentation and known boxes) and the
 #                                                            green-tinted set 1007 for information
 #   bash scripts/heldout.sh tune DIR [bb8 eval options...]   the four tuning sets (1011-1017, segmentation)
+#   bash scripts/heldout.sh balanced DIR [bb8 eval options...]  twelve more held-out columns (seeds
+#                                                            2993-3003): the same six settings under
+#                                                            a white-balancing camera (session 33)
 # (BB8=path/to/bb8 skips the build; WEIGHTS=... scores another set, default the shipped one). Each set
 # is `bb8 synth --objects 1,5,6,8,9,10,11,12 --count 60 --per-image 8 --split test --seed S` plus the
 # options below (docs/training-log.md says which session added which), with the bundled models as
@@ -17,8 +20,8 @@ cd "$(dirname "$0")/.."
 mode=${1:-}
 dir=${2:-}
 case "$mode" in
-  held | tune) ;;
-  *) echo "usage: bash scripts/heldout.sh held|tune DIR [bb8 eval options...]" >&2; exit 2 ;;
+  held | tune | balanced) ;;
+  *) echo "usage: bash scripts/heldout.sh held|tune|balanced DIR [bb8 eval options...]" >&2; exit 2 ;;
 esac
 [ -n "$dir" ] || { echo "error: no output folder given" >&2; exit 2; }
 shift 2
@@ -31,13 +34,18 @@ bb8=${BB8:-target/release/bb8}
 
 occ="--max-occlusion 0.85 --max-occluders 3 --occluder-prob 0.75 --cluster-prob 0.5"
 wide="--light-ambient 0.3,0.9 --light-diffuse 0.2,1.0"
+wb="--white-balance 0.2 --light-green-tint 0.05"
 declare -A opts=(
   [993]="" [995]="$wide" [997]="$occ" [999]="$occ --light-specular 0,0.6"
   [1001]="--max-distractors 16" [1003]="--object-tint 0.15" [1007]="--light-green-tint 0.1"
   [1011]="" [1013]="$occ $wide" [1015]="--light-green-tint 0.1" [1017]="--object-tint 0.15"
+  [2993]="$wb" [2995]="$wide $wb" [2997]="$occ $wb" [2999]="$occ --light-specular 0,0.6 $wb"
+  [3001]="--max-distractors 16 $wb" [3003]="--object-tint 0.15 $wb"
 )
 if [ "$mode" = held ]; then
   cells="993 993kb 995 995kb 997 997kb 999 999kb 1001 1001kb 1003 1003kb 1007 1007kb"
+elif [ "$mode" = balanced ]; then
+  cells="2993 2993kb 2995 2995kb 2997 2997kb 2999 2999kb 3001 3001kb 3003 3003kb"
 else
   cells="1015 1017 1011 1013"
 fi

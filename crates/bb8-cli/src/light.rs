@@ -34,6 +34,12 @@ pub struct LightArgs {
     /// [default: 0: none]
     #[arg(long, value_name = "FRACTION")]
     light_green_tint: Option<f64>,
+    /// The camera's automatic white balance: the light's colour divided by that of a black
+    /// body at the temperature the camera estimated, within this relative error of the light's
+    /// own (0: white light; 0.2: casts of a camera up to 1.2x off), 0-1 [default: none: the
+    /// black body's own colour, amber at 3000 K]
+    #[arg(long, value_name = "ERROR")]
+    white_balance: Option<f64>,
 }
 
 impl LightArgs {
@@ -58,6 +64,7 @@ impl LightArgs {
         if let Some(t) = self.light_green_tint {
             cfg.green_tint = t;
         }
+        cfg.white_balance = self.white_balance;
         cfg.validate()
             .map_err(|e| CliError::input(format!("light options: {e}")))?;
         Ok(cfg)
@@ -97,6 +104,7 @@ mod tests {
             light_shininess: None,
             object_tint: None,
             light_green_tint: None,
+            white_balance: None,
         };
         assert_eq!(none.config().unwrap(), LightConfig::default());
         for bad in [
@@ -120,6 +128,10 @@ mod tests {
                 light_green_tint: Some(0.4),
                 ..none
             },
+            LightArgs {
+                white_balance: Some(1.5),
+                ..none
+            },
         ] {
             assert!(bad.config().is_err(), "{bad:?}");
         }
@@ -130,10 +142,12 @@ mod tests {
             light_shininess: Some((8.0, 32.0)),
             object_tint: Some(0.2),
             light_green_tint: Some(0.08),
+            white_balance: Some(0.2),
         };
         let cfg = args.config().unwrap();
         assert_eq!((cfg.ambient, cfg.diffuse), ((0.3, 0.9), (0.2, 1.0)));
         assert_eq!((cfg.object_tint, cfg.green_tint), (0.2, 0.08));
+        assert_eq!(cfg.white_balance, Some(0.2));
         assert_eq!((cfg.specular, cfg.shininess), ((0.1, 0.5), (8.0, 32.0)));
     }
 }

@@ -179,6 +179,10 @@ fn synth_and_train_reject_bad_input_without_leaving_files() {
             "green tint 0.5: needs 0-0.3",
         ),
         (
+            ["--out", w, "--white-balance", "1.5"],
+            "white-balance error 1.5: needs 0-1",
+        ),
+        (
             ["--out", "/nonexistent-dir/x.safetensors", "--batch", "4"],
             "/nonexistent-dir",
         ),

@@ -418,8 +418,9 @@ pub fn train_all(
 }
 
 /// The light ranges of a generator's samples, as the provenance records
-/// them (the highlight ranges only when there are highlights and the object
-/// and green tints only when there are, so sets without them read as before).
+/// them (the highlight ranges only when there are highlights, the object
+/// and green tints only when there are and the white-balance error only with
+/// a white balance, so sets without them read as before).
 fn light_json(cfg: &LightConfig) -> serde_json::Value {
     let mut light = json!({
         "ambient": cfg.ambient,
@@ -435,6 +436,9 @@ fn light_json(cfg: &LightConfig) -> serde_json::Value {
     }
     if cfg.green_tint > 0.0 {
         light["green_tint"] = json!(cfg.green_tint);
+    }
+    if let Some(e) = cfg.white_balance {
+        light["white_balance"] = json!(e);
     }
     light
 }
@@ -551,6 +555,10 @@ mod tests {
         let mut green = plain;
         green.green_tint = 0.08;
         assert_eq!(light_json(&green)["green_tint"], json!(0.08));
+        assert!(light_json(&green).get("white_balance").is_none());
+        let mut balanced = LightConfig::default();
+        balanced.white_balance = Some(0.2);
+        assert_eq!(light_json(&balanced)["white_balance"], json!(0.2));
     }
 
     #[test]

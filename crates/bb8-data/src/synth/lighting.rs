@@ -80,6 +80,17 @@ pub struct LightConfig {
     /// nothing and draws nothing from the random stream; at most
     /// [`MAX_GREEN_TINT`].
     pub green_tint: f64,
+    /// The camera's automatic white balance, when there is one: `None`, the
+    /// default, renders the light in the black body's own colour (a camera
+    /// whose white balance is fixed at about 6500 K, so a 3000 K light makes a
+    /// white surface amber), and draws nothing from the random stream.
+    /// `Some(e)` divides the light's colour by that of a black body at the
+    /// temperature the camera estimated, the light's own times a factor
+    /// drawn log-uniformly in `1 / (1 + e)` to `1 + e` ([`white_balanced`]):
+    /// `Some(0.0)` is a perfect white balance (white light), larger `e`
+    /// leaves warm and cold casts of up to that error. At most
+    /// [`MAX_WHITE_BALANCE_ERROR`].
+    pub white_balance: Option<f64>,
 }
 
 impl Default for LightConfig {
@@ -96,6 +107,7 @@ impl Default for LightConfig {
             shininess: DEFAULT_SHININESS_RANGE,
             object_tint: 0.0,
             green_tint: 0.0,
+            white_balance: None,
         }
     }
 }
@@ -113,6 +125,29 @@ pub const MAX_OBJECT_TINT: f64 = 0.5;
 /// Largest [`LightConfig::green_tint`] [`LightConfig::validate`] accepts.
 pub const MAX_GREEN_TINT: f64 = 0.3;
 
+/// Largest [`LightConfig::white_balance`] error [`LightConfig::validate`]
+/// accepts: the camera's estimate within a factor 2 of the light's
+/// temperature.
+pub const MAX_WHITE_BALANCE_ERROR: f64 = 1.0;
+
+/// The colour (largest channel 1) of a black-body light at `kelvin` as a
+/// camera white-balanced for `kelvin_balanced` records it: the light's colour
+/// divided per channel by that of the black body the camera balanced for.
+/// Equal temperatures give white, `[1, 1, 1]`; a camera balanced for a warmer
+/// (lower) temperature than the light's sees it cold (blue), one balanced for
+/// a colder one sees it warm.
+pub fn white_balanced(kelvin: f64, kelvin_balanced: f64) -> [f64; 3] {
+    let light = blackbody_rgb(kelvin);
+    let balance = blackbody_rgb(kelvin_balanced);
+    let ratio = [
+        light[0] / balance[0],
+        light[1] / balance[1],
+        light[2] / balance[2],
+    ];
+    let max = ratio[0].max(ratio[1]).max(ratio[2]);
+    [ratio[0] / max, ratio[1] / max, ratio[2] / max]
+}
+
 /// Largest ambient or directional intensity [`LightConfig::validate`]
 /// accepts: 4 saturates any surface colour but the darkest.
 pub const MAX_LIGHT_INTENSITY: f64 = 4.0;
@@ -122,7 +157,8 @@ impl LightConfig {
     /// with `0 ≤ lo ≤ hi ≤` [`MAX_LIGHT_INTENSITY`], temperatures
     /// `0 < lo ≤ hi`, exponents `1 ≤ lo ≤ hi ≤` [`MAX_SHININESS`], the angle
     /// in 0–90°, the object tint in 0–[`MAX_OBJECT_TINT`], the green tint in
-    /// 0–[`MAX_GREEN_TINT`].
+    /// 0–[`MAX_GREEN_TINT`], a white-balance error in
+    /// 0–[`MAX_WHITE_BALANCE_ERROR`].
     pub fn validate(&self) -> Result<(), String> {
         // Each bounded range: its name, (low, high), and the bounds it must keep.
         for (name, (lo, hi), min, max) in [
@@ -154,6 +190,13 @@ impl LightConfig {
         let g = self.green_tint;
         if !(0.0..=MAX_GREEN_TINT).contains(&g) {
             return Err(format!("green tint {g}: needs 0-{MAX_GREEN_TINT}"));
+        }
+        if let Some(e) = self.white_balance {
+            if !(0.0..=MAX_WHITE_BALANCE_ERROR).contains(&e) {
+                return Err(format!(
+                    "white-balance error {e}: needs 0-{MAX_WHITE_BALANCE_ERROR}"
+                ));
+            }
         }
         Ok(())
     }
@@ -189,7 +232,15 @@ impl LightConfig {
         let sin_t = (1.0 - cos_t * cos_t).max(0.0).sqrt();
         let phi = rng.uniform(0.0, core::f64::consts::TAU);
         let dir_cam = Vector3::new(sin_t * phi.cos(), sin_t * phi.sin(), -cos_t);
-        let mut tint = blackbody_rgb(rng.uniform(self.kelvin.0, self.kelvin.1));
+        let kelvin = rng.uniform(self.kelvin.0, self.kelvin.1);
+        let mut tint = match self.white_balance {
+            None => blackbody_rgb(kelvin),
+            Some(e) => {
+                let log_error = (1.0 + e).ln();
+                let balanced = kelvin * rng.uniform(-log_error, log_error).exp();
+                white_balanced(kelvin, balanced)
+            }
+        };
         if self.green_tint > 0.0 {
             tint[1] *= 1.0 + rng.uniform(-self.green_tint, self.green_tint);
         }
@@ -392,5 +443,68 @@ mod tests {
             spread = [spread[0].min(f - 1.0), spread[1].max(f - 1.0)];
         }
         assert!(spread[0] < -0.08 && spread[1] > 0.08, "{spread:?}");
+    }
+
+    /// White balance: equal temperatures give white light; a camera balanced
+    /// for a lower temperature sees the light cold, for a higher one warm;
+    /// the drawn casts stay within the error's temperatures and reach both
+    /// sides; without it the light is the black body's own colour.
+    #[test]
+    fn white_balance_neutralises_the_light_up_to_its_error() {
+        for k in [2500.0, 3000.0, 4500.0, 6500.0, 9000.0] {
+            let w = white_balanced(k, k);
+            assert!(w.iter().all(|c| (c - 1.0).abs() < 1e-12), "{k}: {w:?}");
+        }
+        let cold = white_balanced(5000.0, 4000.0);
+        let warm = white_balanced(5000.0, 6500.0);
+        assert_eq!(cold[2], 1.0);
+        assert!(cold[0] < cold[1] && cold[1] < 1.0, "{cold:?}");
+        assert_eq!(warm[0], 1.0);
+        assert!(warm[2] < warm[1] && warm[1] < 1.0, "{warm:?}");
+
+        let balanced = LightConfig {
+            white_balance: Some(0.2),
+            ..LightConfig::default()
+        };
+        assert!(balanced.validate().is_ok());
+        let perfect = LightConfig {
+            white_balance: Some(0.0),
+            ..LightConfig::default()
+        };
+        let (mut bluest, mut reddest) = (1.0f64, 1.0f64);
+        for seed in 0..400 {
+            let l = balanced.sample(&mut Pcg32::new(seed, 3));
+            let c = l.ambient_rgb;
+            let b_over_r = c[2] / c[0];
+            assert!(b_over_r.is_finite() && b_over_r > 0.0);
+            bluest = bluest.max(b_over_r);
+            reddest = reddest.min(b_over_r);
+            let p = perfect.sample(&mut Pcg32::new(seed, 3));
+            let a = p.ambient_rgb;
+            assert!((a[0] - a[1]).abs() < 1e-12 && (a[1] - a[2]).abs() < 1e-12);
+        }
+        // The largest casts: a light at 3000-8000 K balanced 1.2x off either way.
+        let (mut lo, mut hi) = (f64::MAX, 0.0f64);
+        for i in 0..=500 {
+            let k = 3000.0 + 10.0 * f64::from(i);
+            for f in [1.2, 1.0 / 1.2] {
+                let c = white_balanced(k, k * f);
+                lo = lo.min(c[2] / c[0]);
+                hi = hi.max(c[2] / c[0]);
+            }
+        }
+        assert!(
+            reddest >= lo - 1e-9 && bluest <= hi + 1e-9,
+            "{reddest} {bluest}"
+        );
+        assert!(reddest < 0.85 && bluest > 1.15, "{reddest} {bluest}");
+        assert_eq!(LightConfig::default().white_balance, None);
+        for bad in [-0.1, MAX_WHITE_BALANCE_ERROR + 0.1, f64::NAN] {
+            let cfg = LightConfig {
+                white_balance: Some(bad),
+                ..LightConfig::default()
+            };
+            assert!(cfg.validate().is_err(), "{bad}");
+        }
     }
 }

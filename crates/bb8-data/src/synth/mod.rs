@@ -17,7 +17,8 @@ pub mod window;
 pub use augment::{augment, AugmentConfig};
 pub use background::BackgroundBank;
 pub use lighting::{
-    LightConfig, DEFAULT_SHININESS_RANGE, MAX_LIGHT_INTENSITY, MAX_OBJECT_TINT, MAX_SHININESS,
+    white_balanced, LightConfig, DEFAULT_SHININESS_RANGE, MAX_LIGHT_INTENSITY, MAX_OBJECT_TINT,
+    MAX_SHININESS, MAX_WHITE_BALANCE_ERROR,
 };
 pub use objects::{default_distractors, default_occluders, load_bop_objects, object_name};
 pub use primitives::primitive_distractors;
