@@ -30,7 +30,8 @@ mkdir -p docs/eval/known_boxes
   python3 scripts/localisation_errors.py docs/eval/known_boxes/results_lmo-dev.csv "$lmo"
 } > docs/eval/localisation.txt
 # Which way the real whites are off (session 22): the coarse net's maps on the frames as they are
-# and with one colour channel scaled, then the whole pipeline on the frames with green x 0.92.
+# and with one colour channel scaled, then the whole pipeline on the frames with green x 0.92, and with
+# known boxes on three of the copies.
 wb=$(mktemp -d)
 {
   echo "## python3 scripts/seg_maps.py $weights $lmo OUT"
@@ -46,5 +47,13 @@ wb=$(mktemp -d)
   echo "## green x 0.92: bb8 eval --dataset COPY --weights $weights"
   "$bb8" eval --dataset "$wb/green-0.92" --weights "$weights" --out "$wb/green.csv" \
       | sed -n '/^object  *targets/,/^mean over objects/p'
+  # Session 33: the corner net's side of it, with the true boxes.
+  for change in "green 0.92" "green 1.08" "red 1.08"; do
+    set -- $change
+    echo
+    echo "## $1 x $2: bb8 eval --dataset COPY --weights $weights --known-boxes"
+    "$bb8" eval --dataset "$wb/$1-$2" --weights "$weights" --out "$wb/kb.csv" --known-boxes \
+        | sed -n '/^object  *targets/,/^mean over objects/p'
+  done
 } > docs/eval/white_balance.txt
 rm -rf "$wb"
