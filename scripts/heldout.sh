@@ -39,9 +39,11 @@ declare -A opts=(
   [993]="" [995]="$wide" [997]="$occ" [999]="$occ --light-specular 0,0.6"
   [1001]="--max-distractors 16" [1003]="--object-tint 0.15" [1007]="--light-green-tint 0.1"
   [1011]="" [1013]="$occ $wide" [1015]="--light-green-tint 0.1" [1017]="--object-tint 0.15"
-  [2993]="$wb" [2995]="$wide $wb" [2997]="$occ $wb" [2999]="$occ --light-specular 0,0.6 $wb"
-  [3001]="--max-distractors 16 $wb" [3003]="--object-tint 0.15 $wb"
 )
+# The balanced columns: each held-out setting (seed S) under a white-balancing camera (seed S + 2000).
+for seed in 993 995 997 999 1001 1003; do
+  opts[$((seed + 2000))]="${opts[$seed]} $wb"
+done
 if [ "$mode" = held ]; then
   cells="993 993kb 995 995kb 997 997kb 999 999kb 1001 1001kb 1003 1003kb 1007 1007kb"
 elif [ "$mode" = balanced ]; then
