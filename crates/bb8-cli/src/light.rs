@@ -40,6 +40,10 @@ pub struct LightArgs {
     /// black body's own colour, amber at 3000 K]
     #[arg(long, value_name = "ERROR")]
     white_balance: Option<f64>,
+    /// The share of samples whose light --white-balance balances; the others keep the
+    /// black body's own colour, so both cameras' whites are trained, 0-1 [default: 1: all]
+    #[arg(long, value_name = "SHARE", requires = "white_balance")]
+    white_balance_prob: Option<f64>,
 }
 
 impl LightArgs {
@@ -65,6 +69,9 @@ impl LightArgs {
             cfg.green_tint = t;
         }
         cfg.white_balance = self.white_balance;
+        if let Some(p) = self.white_balance_prob {
+            cfg.white_balance_prob = p;
+        }
         cfg.validate()
             .map_err(|e| CliError::input(format!("light options: {e}")))?;
         Ok(cfg)
@@ -105,6 +112,7 @@ mod tests {
             object_tint: None,
             light_green_tint: None,
             white_balance: None,
+            white_balance_prob: None,
         };
         assert_eq!(none.config().unwrap(), LightConfig::default());
         for bad in [
@@ -132,6 +140,11 @@ mod tests {
                 white_balance: Some(1.5),
                 ..none
             },
+            LightArgs {
+                white_balance: Some(0.2),
+                white_balance_prob: Some(1.5),
+                ..none
+            },
         ] {
             assert!(bad.config().is_err(), "{bad:?}");
         }
@@ -143,11 +156,15 @@ mod tests {
             object_tint: Some(0.2),
             light_green_tint: Some(0.08),
             white_balance: Some(0.2),
+            white_balance_prob: Some(0.5),
         };
         let cfg = args.config().unwrap();
         assert_eq!((cfg.ambient, cfg.diffuse), ((0.3, 0.9), (0.2, 1.0)));
         assert_eq!((cfg.object_tint, cfg.green_tint), (0.2, 0.08));
-        assert_eq!(cfg.white_balance, Some(0.2));
+        assert_eq!(
+            (cfg.white_balance, cfg.white_balance_prob),
+            (Some(0.2), 0.5)
+        );
         assert_eq!((cfg.specular, cfg.shininess), ((0.1, 0.5), (8.0, 32.0)));
     }
 }

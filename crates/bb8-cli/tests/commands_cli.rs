@@ -193,6 +193,20 @@ fn synth_and_train_reject_bad_input_without_leaving_files() {
         assert!(err.contains(names), "{bad:?}: {err}");
     }
     one_error_line(&bb8(&["train", "--out", w]), 2);
+    // A white-balance share without a white balance is a usage error.
+    let err = one_error_line(
+        &bb8(&[
+            "train",
+            "--objects",
+            "1",
+            "--out",
+            w,
+            "--white-balance-prob",
+            "0.5",
+        ]),
+        2,
+    );
+    assert!(err.contains("--white-balance"), "{err}");
     assert!(!Path::new(w).exists());
 }
 

@@ -419,8 +419,9 @@ pub fn train_all(
 
 /// The light ranges of a generator's samples, as the provenance records
 /// them (the highlight ranges only when there are highlights, the object
-/// and green tints only when there are and the white-balance error only with
-/// a white balance, so sets without them read as before).
+/// and green tints only when there are, the white-balance error only with
+/// a white balance and its share only below 1, so sets without them read as
+/// before).
 fn light_json(cfg: &LightConfig) -> serde_json::Value {
     let mut light = json!({
         "ambient": cfg.ambient,
@@ -439,6 +440,9 @@ fn light_json(cfg: &LightConfig) -> serde_json::Value {
     }
     if let Some(e) = cfg.white_balance {
         light["white_balance"] = json!(e);
+        if cfg.white_balance_prob < 1.0 {
+            light["white_balance_prob"] = json!(cfg.white_balance_prob);
+        }
     }
     light
 }
@@ -559,6 +563,9 @@ mod tests {
         let mut balanced = LightConfig::default();
         balanced.white_balance = Some(0.2);
         assert_eq!(light_json(&balanced)["white_balance"], json!(0.2));
+        assert!(light_json(&balanced).get("white_balance_prob").is_none());
+        balanced.white_balance_prob = 0.5;
+        assert_eq!(light_json(&balanced)["white_balance_prob"], json!(0.5));
     }
 
     #[test]

@@ -91,6 +91,12 @@ pub struct LightConfig {
     /// leaves warm and cold casts of up to that error. At most
     /// [`MAX_WHITE_BALANCE_ERROR`].
     pub white_balance: Option<f64>,
+    /// The share of lights (0–1) a [`Self::white_balance`] camera records;
+    /// the others are the black body's own colour, so one generator gives
+    /// both cameras' whites. `1`, the default, balances every light and
+    /// draws nothing more from the random stream (frames stay as they were
+    /// without it); below 1 needs a white balance.
+    pub white_balance_prob: f64,
 }
 
 impl Default for LightConfig {
@@ -108,6 +114,7 @@ impl Default for LightConfig {
             object_tint: 0.0,
             green_tint: 0.0,
             white_balance: None,
+            white_balance_prob: 1.0,
         }
     }
 }
@@ -158,7 +165,8 @@ impl LightConfig {
     /// `0 < lo ≤ hi`, exponents `1 ≤ lo ≤ hi ≤` [`MAX_SHININESS`], the angle
     /// in 0–90°, the object tint in 0–[`MAX_OBJECT_TINT`], the green tint in
     /// 0–[`MAX_GREEN_TINT`], a white-balance error in
-    /// 0–[`MAX_WHITE_BALANCE_ERROR`].
+    /// 0–[`MAX_WHITE_BALANCE_ERROR`], its share of lights in 0–1 (below 1
+    /// only with a white balance).
     pub fn validate(&self) -> Result<(), String> {
         // Each bounded range: its name, (low, high), and the bounds it must keep.
         for (name, (lo, hi), min, max) in [
@@ -198,6 +206,15 @@ impl LightConfig {
                 ));
             }
         }
+        let p = self.white_balance_prob;
+        if !(0.0..=1.0).contains(&p) {
+            return Err(format!("white-balance share {p}: needs 0-1"));
+        }
+        if p < 1.0 && self.white_balance.is_none() {
+            return Err(format!(
+                "white-balance share {p}: needs a white-balance error"
+            ));
+        }
         Ok(())
     }
 
@@ -233,7 +250,9 @@ impl LightConfig {
         let phi = rng.uniform(0.0, core::f64::consts::TAU);
         let dir_cam = Vector3::new(sin_t * phi.cos(), sin_t * phi.sin(), -cos_t);
         let kelvin = rng.uniform(self.kelvin.0, self.kelvin.1);
-        let mut tint = match self.white_balance {
+        let camera_balances = self.white_balance.is_some()
+            && (self.white_balance_prob >= 1.0 || rng.chance(self.white_balance_prob));
+        let mut tint = match self.white_balance.filter(|_| camera_balances) {
             None => blackbody_rgb(kelvin),
             Some(e) => {
                 let log_error = (1.0 + e).ln();
@@ -506,5 +525,59 @@ mod tests {
             };
             assert!(cfg.validate().is_err(), "{bad}");
         }
+    }
+
+    /// A white-balance share: about that share of lights balanced (white
+    /// with a perfect balance), the others the black body's own colour; a
+    /// share of 1 draws exactly the lights of a white balance alone; bad
+    /// shares, and a share without a white balance, are refused.
+    #[test]
+    fn white_balance_share_mixes_both_cameras() {
+        let all = LightConfig {
+            white_balance: Some(0.2),
+            ..LightConfig::default()
+        };
+        let every = LightConfig {
+            white_balance_prob: 1.0,
+            ..all
+        };
+        let half = LightConfig {
+            white_balance: Some(0.0),
+            white_balance_prob: 0.5,
+            ..LightConfig::default()
+        };
+        assert!(half.validate().is_ok());
+        let mut white = 0;
+        let n = 2000;
+        for seed in 0..n {
+            let a = all.sample(&mut Pcg32::new(seed, 5));
+            let e = every.sample(&mut Pcg32::new(seed, 5));
+            assert_eq!(a.ambient_rgb, e.ambient_rgb);
+            assert_eq!(a.dir_cam, e.dir_cam);
+            let c = half.sample(&mut Pcg32::new(seed, 5)).ambient_rgb;
+            if (c[0] - c[2]).abs() < 1e-12 {
+                white += 1;
+            } else {
+                // Unbalanced: the black body's own colour, between its
+                // warmest (3000 K) and coldest (8000 K) blue-to-red ratios.
+                let b_over_r = |k: f64| blackbody_rgb(k)[2] / blackbody_rgb(k)[0];
+                let r = c[2] / c[0];
+                assert!(b_over_r(3000.0) - 1e-9 <= r && r <= b_over_r(8000.0) + 1e-9);
+            }
+        }
+        assert!((850..1150).contains(&white), "{white} of {n}");
+        for bad in [-0.1, 1.1, f64::NAN] {
+            let cfg = LightConfig {
+                white_balance_prob: bad,
+                ..all
+            };
+            assert!(cfg.validate().is_err(), "{bad}");
+        }
+        let without = LightConfig {
+            white_balance_prob: 0.5,
+            ..LightConfig::default()
+        };
+        let err = without.validate().unwrap_err();
+        assert!(err.contains("needs a white-balance error"), "{err}");
     }
 }
