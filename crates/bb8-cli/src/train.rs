@@ -146,7 +146,8 @@ pub struct TrainArgs {
     /// shipped set): each net found there starts from those weights (not from scratch) and
     /// trains this run's steps on a fresh learning-rate schedule, to train a set longer than
     /// it was first planned. Nets from a weights file train without batch norms (the file's
-    /// are folded), so a lower --lr suits them. Use another --seed than that run's, or the
+    /// are folded), so a lower --lr suits them, and so do nets from the checkpoints of such a
+    /// run. Use another --seed than that run's, or the
     /// new steps see its images again
     #[arg(long, value_name = "DIR|FILE")]
     warm_start: Option<PathBuf>,

@@ -98,6 +98,21 @@ impl Checkpoint {
             .map_err(|e| candle_core::Error::msg(format!("{}: {e}", self.path.display())))
     }
 
+    /// The names of the net variables the checkpoint holds (not its
+    /// optimiser state), read from its header: which net it is for (a plain
+    /// trunk, or one with training-time batch norms).
+    pub fn variable_names(&self) -> candle_core::Result<Vec<String>> {
+        let bytes = std::fs::read(&self.path)
+            .map_err(|e| candle_core::Error::msg(format!("{}: {e}", self.path.display())))?;
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
+            .map_err(|e| self.error(e.to_string()))?;
+        Ok(header
+            .tensors()
+            .into_keys()
+            .filter(|n| !n.starts_with(OPT_PREFIX))
+            .collect())
+    }
+
     /// Loads only the net's variables of a checkpoint into `vars` (which must
     /// already hold every variable, with the same shapes), whatever run wrote
     /// it, and returns the step it had reached: the warm start of a longer

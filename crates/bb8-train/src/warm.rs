@@ -6,7 +6,9 @@
 //! folded into the convolutions (see [`bb8_candle::nets::fold_batch_norms`]),
 //! so a net warm-started from one trains as that plain trunk: its variables
 //! are exactly the file's and its first forward equals the shipped net's.
-//! Nets that start from scratch or from a checkpoint keep their norms.
+//! Nets that start from scratch keep their norms; a net from a checkpoint
+//! is the one the checkpoint holds: with norms, or the plain trunk when that
+//! run was itself warm-started from a weights set.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -26,7 +28,8 @@ pub enum WarmStart {
     /// Every net from the seeded initialisation.
     Scratch,
     /// Each net with a `{key}.ckpt` in the folder from that checkpoint's
-    /// variables (with its batch norms); the others from scratch.
+    /// variables (with its batch norms, or without them when the checkpoint
+    /// holds a plain trunk); the others from scratch.
     Checkpoints(PathBuf),
     /// Each net the weights set has from its (folded) variables, trained
     /// without batch norms; the others from scratch.
@@ -121,6 +124,23 @@ impl WarmStart {
                 });
             }
         }
+        if let Self::Checkpoints(dir) = self {
+            let from = Checkpoint::new(dir.join(format!("{key}.ckpt")));
+            if from.exists() {
+                // A run warm-started from a weights set checkpoints the plain trunk.
+                let vars = VarMap::new();
+                let net = build_net(&vars, cfg).map_err(msg)?;
+                if holds_exactly(&vars, &from.variable_names()?)? {
+                    let step = from.load_variables(&vars)?;
+                    return Ok(StartedNet {
+                        vars,
+                        net,
+                        warm_step: Some(step),
+                        with_norms: false,
+                    });
+                }
+            }
+        }
         let vars = VarMap::new();
         let net = build_net_for_training(&vars, cfg).map_err(msg)?;
         kaiming_init(&vars, seed)?;
@@ -158,6 +178,15 @@ fn trained_steps(meta: &WeightsMeta, key: &str) -> u64 {
                 .and_then(serde_json::Value::as_u64)
         })
         .unwrap_or(0)
+}
+
+/// Whether `names` are exactly the variables of `vars`.
+fn holds_exactly(vars: &VarMap, names: &[String]) -> Result<bool> {
+    let data = vars
+        .data()
+        .lock()
+        .map_err(|_| candle_core::Error::msg("var map lock poisoned"))?;
+    Ok(data.len() == names.len() && names.iter().all(|n| data.contains_key(n)))
 }
 
 /// Sets every variable of `vars` from the tensor `{key}.{name}` of `all`;

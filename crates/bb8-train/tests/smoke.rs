@@ -178,6 +178,18 @@ fn every_net_trains_and_the_file_loads() {
     let trained = train_all(&gen, &mut meta, &more, &again_out).unwrap();
     assert_eq!(trained.reports["corners"].steps_run, 2);
     assert!(trained.reports["corners"].final_loss.is_finite());
+    // Those checkpoints (a plain trunk, without norms) start a run of their own.
+    let from_plain = TrainPlan {
+        warm_start: Some(dir.join("ckpt-file-more")),
+        checkpoint_dir: Some(dir.join("ckpt-plain-warm")),
+        ..more.clone()
+    };
+    let chained = train_all(&gen, &mut meta, &from_plain, &again_out).unwrap();
+    assert_eq!(
+        chained.warm_started.into_iter().collect::<Vec<_>>(),
+        [("corners".to_string(), 2)]
+    );
+    assert_eq!(chained.reports["corners"].steps_run, 2);
     // A file for other objects, or a path that is neither, is refused.
     let other = TrainPlan {
         warm_start: Some(dir.join("nowhere.safetensors")),
