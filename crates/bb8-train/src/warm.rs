@@ -124,37 +124,32 @@ impl WarmStart {
                 });
             }
         }
-        if let Self::Checkpoints(dir) = self {
-            let from = Checkpoint::new(dir.join(format!("{key}.ckpt")));
-            if from.exists() {
-                // A run warm-started from a weights set checkpoints the plain trunk.
-                let vars = VarMap::new();
-                let net = build_net(&vars, cfg).map_err(msg)?;
-                if holds_exactly(&vars, &from.variable_names()?)? {
-                    let step = from.load_variables(&vars)?;
-                    return Ok(StartedNet {
-                        vars,
-                        net,
-                        warm_step: Some(step),
-                        with_norms: false,
-                    });
-                }
+        let checkpoint = match self {
+            Self::Checkpoints(dir) => {
+                Some(Checkpoint::new(dir.join(format!("{key}.ckpt")))).filter(Checkpoint::exists)
+            }
+            _ => None,
+        };
+        if let Some(from) = &checkpoint {
+            // A run warm-started from a weights set checkpoints the plain trunk.
+            let vars = VarMap::new();
+            let net = build_net(&vars, cfg).map_err(msg)?;
+            if holds_exactly(&vars, &from.variable_names()?)? {
+                let step = from.load_variables(&vars)?;
+                return Ok(StartedNet {
+                    vars,
+                    net,
+                    warm_step: Some(step),
+                    with_norms: false,
+                });
             }
         }
         let vars = VarMap::new();
         let net = build_net_for_training(&vars, cfg).map_err(msg)?;
         kaiming_init(&vars, seed)?;
-        let warm_step = match self {
-            Self::Checkpoints(dir) => {
-                let from = Checkpoint::new(dir.join(format!("{key}.ckpt")));
-                if from.exists() {
-                    Some(from.load_variables(&vars)?)
-                } else {
-                    None
-                }
-            }
-            _ => None,
-        };
+        let warm_step = checkpoint
+            .map(|from| from.load_variables(&vars))
+            .transpose()?;
         Ok(StartedNet {
             vars,
             net,

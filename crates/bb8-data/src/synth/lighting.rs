@@ -250,9 +250,10 @@ impl LightConfig {
         let phi = rng.uniform(0.0, core::f64::consts::TAU);
         let dir_cam = Vector3::new(sin_t * phi.cos(), sin_t * phi.sin(), -cos_t);
         let kelvin = rng.uniform(self.kelvin.0, self.kelvin.1);
-        let camera_balances = self.white_balance.is_some()
-            && (self.white_balance_prob >= 1.0 || rng.chance(self.white_balance_prob));
-        let mut tint = match self.white_balance.filter(|_| camera_balances) {
+        let balance = self
+            .white_balance
+            .filter(|_| self.white_balance_prob >= 1.0 || rng.chance(self.white_balance_prob));
+        let mut tint = match balance {
             None => blackbody_rgb(kelvin),
             Some(e) => {
                 let log_error = (1.0 + e).ln();
