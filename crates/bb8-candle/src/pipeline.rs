@@ -42,7 +42,7 @@ use crate::grades::{COLOUR_GRADE_GAIN_RANGE, MAX_COLOUR_GRADES};
 use crate::mesh::ObjectMesh;
 use crate::nets::{SegNet, WindowNet};
 use crate::preprocess::{
-    graded_tensor, resize_to_tensor, rgb8_to_planes, rgb8_to_tensor, ImageRgb8,
+    graded_tensor, resize_to_tensor, window_to_planes, window_to_tensor, ImageRgb8,
 };
 use crate::range_choice::{best_range, most_probable, ranges_with_mirroring, RangeChoice};
 use crate::refine::{
@@ -1193,7 +1193,7 @@ impl Bb8 {
                     &window.resample_spec(false),
                     &mut win_rgb,
                 )?;
-                let logits = k_net.forward(&rgb8_to_tensor(&win_rgb, s, s, &self.meta.input)?)?;
+                let logits = k_net.forward(&window_to_tensor(&win_rgb, s, &self.meta.input)?)?;
                 Some(logits.squeeze(0)?.to_vec1::<f32>()?)
             }
             _ => None,
@@ -1271,7 +1271,7 @@ impl Bb8 {
         let t0 = Instant::now();
         let mut planes = Vec::with_capacity(prepared.len() * 3 * s * s);
         for p in prepared.iter() {
-            planes.extend(rgb8_to_planes(&p.win_rgb, s, s, &self.meta.input)?);
+            planes.extend(window_to_planes(&p.win_rgb, s, &self.meta.input)?);
         }
         let x = Tensor::from_vec(planes, (prepared.len(), 3, s, s), &Device::Cpu)?;
         let rows = self.corners.forward(&x)?.to_vec2::<f32>()?;
@@ -1781,7 +1781,7 @@ impl Bb8 {
     ) -> Result<Tensor> {
         let ctx = self.refine_ctx(obj_id, kind)?;
         let s = window.size_px;
-        let win_planes = crate::preprocess::rgb8_to_planes(window_rgb, s, s, ctx.spec)?;
+        let win_planes = crate::preprocess::window_to_planes(window_rgb, s, ctx.spec)?;
         let mut planes = Vec::new();
         ctx.input(
             &win_planes,

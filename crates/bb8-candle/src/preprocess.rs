@@ -6,7 +6,7 @@ use std::sync::Mutex;
 
 use candle_core::{Device, Tensor};
 
-use crate::weights::InputSpec;
+use crate::weights::{InputSpec, WindowColour, GREY_WORLD_GAIN_RANGE};
 use crate::{simd, Error, Result};
 
 /// A borrowed, row-major, interleaved RGB8 image.
@@ -130,6 +130,67 @@ fn rgb8_to_planes_inlined(rgb: &[u8], w: usize, h: usize, spec: &InputSpec) -> R
         *bl = f32::from(px[2]) * a[2] + b[2];
     }
     Ok(out)
+}
+
+/// A window cut from the frame (interleaved RGB8, `s × s × 3`) → planar
+/// normalised f32 (`3 × s × s`), its colours first evened out as
+/// `spec.window_colour` says: the image channels of every window net, at
+/// training and at run time. With [`WindowColour::AsIs`] exactly
+/// [`rgb8_to_planes`].
+pub fn window_to_planes(rgb: &[u8], s_px: usize, spec: &InputSpec) -> Result<Vec<f32>> {
+    match spec.window_colour {
+        WindowColour::AsIs => rgb8_to_planes(rgb, s_px, s_px, spec),
+        WindowColour::GreyWorld => {
+            let n = s_px * s_px;
+            if rgb.len() != n * 3 {
+                return Err(Error::input(format!(
+                    "window buffer has {} bytes, {s_px}x{s_px} RGB8 needs {}",
+                    rgb.len(),
+                    n * 3
+                )));
+            }
+            let gain = grey_world_gains(rgb);
+            let (a, b) = normalisation(spec);
+            let mut out = vec![0.0f32; 3 * n];
+            let (r, rest) = out.split_at_mut(n);
+            let (g, bl) = rest.split_at_mut(n);
+            let v = |byte: u8, c: usize| (f32::from(byte) * gain[c]).min(255.0) * a[c] + b[c];
+            for (((px, r), g), bl) in rgb.chunks_exact(3).zip(r).zip(g).zip(bl) {
+                *r = v(px[0], 0);
+                *g = v(px[1], 1);
+                *bl = v(px[2], 2);
+            }
+            Ok(out)
+        }
+    }
+}
+
+/// [`window_to_planes`] as a `[1, 3, s, s]` tensor.
+pub fn window_to_tensor(rgb: &[u8], s_px: usize, spec: &InputSpec) -> Result<Tensor> {
+    let planes = window_to_planes(rgb, s_px, spec)?;
+    Ok(Tensor::from_vec(planes, (1, 3, s_px, s_px), &Device::Cpu)?)
+}
+
+/// The grey-world gains of interleaved RGB8 bytes ([`WindowColour::GreyWorld`]):
+/// per channel `m / m_c`, held to [`GREY_WORLD_GAIN_RANGE`]; 1 for a channel
+/// whose bytes are all 0.
+pub fn grey_world_gains(rgb: &[u8]) -> [f32; 3] {
+    let mut sum = [0u64; 3];
+    for px in rgb.chunks_exact(3) {
+        for (s, &v) in sum.iter_mut().zip(px) {
+            *s += u64::from(v);
+        }
+    }
+    // The sums' ratios are the means' ratios.
+    let all = (sum[0] + sum[1] + sum[2]) as f64 / 3.0;
+    let (lo, hi) = GREY_WORLD_GAIN_RANGE;
+    sum.map(|s| {
+        if s == 0 {
+            1.0
+        } else {
+            ((all / s as f64) as f32).clamp(lo, hi)
+        }
+    })
 }
 
 /// The integer plan of the frame's resize (bb8-core's [`GridPlan`]), if the
@@ -291,6 +352,83 @@ mod tests {
             };
             assert!(bits(&got) == bits(&want), "{ow}x{oh}");
         }
+    }
+
+    /// Grey world evens out a window's colour cast: a scene and the same
+    /// scene under a warm light (red × 1.2, blue × 0.8, no byte capped) give
+    /// the same planes; as-is windows are exactly `rgb8_to_planes`.
+    #[test]
+    fn grey_world_windows_drop_the_cast() {
+        let s = 8;
+        let scene: Vec<u8> = (0..s * s * 3)
+            .map(|i| (40 + (i * 37) % 160) as u8)
+            .collect();
+        let warm: Vec<u8> = scene
+            .chunks_exact(3)
+            .flat_map(|p| {
+                let f = |v: u8, k: f32| (f32::from(v) * k).round() as u8;
+                [f(p[0], 1.2), p[1], f(p[2], 0.8)]
+            })
+            .collect();
+        let as_is = InputSpec::default();
+        assert_eq!(
+            window_to_planes(&scene, s, &as_is).unwrap(),
+            rgb8_to_planes(&scene, s, s, &as_is).unwrap()
+        );
+        let grey = InputSpec {
+            window_colour: WindowColour::GreyWorld,
+            ..InputSpec::default()
+        };
+        let a = window_to_planes(&scene, s, &grey).unwrap();
+        let b = window_to_planes(&warm, s, &grey).unwrap();
+        // Rounding the warm bytes moves them by at most half a byte
+        // (0.5 / 255 / 0.25 ≈ 0.008 after normalisation), the gains by less.
+        let worst = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max);
+        assert!(worst < 0.02, "{worst}");
+        // Without grey world the cast stays.
+        let c = rgb8_to_planes(&warm, s, s, &grey).unwrap();
+        let d = rgb8_to_planes(&scene, s, s, &grey).unwrap();
+        assert!(c.iter().zip(&d).any(|(x, y)| (x - y).abs() > 0.1));
+        let t = window_to_tensor(&warm, s, &grey).unwrap();
+        assert_eq!(t.dims(), &[1, 3, s, s]);
+        assert!(window_to_planes(&warm[..5], s, &grey).is_err());
+        assert!(window_to_planes(&warm[..5], s, &as_is).is_err());
+    }
+
+    /// The gains: the grey mean over each channel's mean, capped; an all-0
+    /// channel keeps 1, and a grey window gets 1 throughout.
+    #[test]
+    fn grey_world_gains_are_bounded() {
+        let px = |r: u8, g: u8, b: u8, n: usize| -> Vec<u8> { [r, g, b].repeat(n) };
+        assert_eq!(grey_world_gains(&px(90, 90, 90, 4)), [1.0; 3]);
+        let g = grey_world_gains(&px(120, 60, 90, 4));
+        assert!(
+            (g[0] - 0.75).abs() < 1e-6 && (g[1] - 1.5).abs() < 1e-6 && (g[2] - 1.0).abs() < 1e-6
+        );
+        let g = grey_world_gains(&px(240, 0, 3, 4));
+        assert!((g[0] - 81.0 / 240.0).abs() < 1e-6, "{g:?}");
+        assert_eq!(g[1..], [1.0, 4.0]);
+        assert_eq!(grey_world_gains(&px(0, 0, 0, 4)), [1.0; 3]);
+        // A capped byte stays at 255: the planes never leave the byte range.
+        let spec = InputSpec {
+            window_colour: WindowColour::GreyWorld,
+            ..InputSpec::default()
+        };
+        let v = window_to_planes(&[255, 10, 10, 255, 250, 10], 2, &spec);
+        assert!(v.is_err(), "a 2x2 window needs 12 bytes");
+        let w = [
+            [250u8, 10, 10],
+            [240, 250, 10],
+            [250, 250, 10],
+            [200, 250, 10],
+        ]
+        .concat();
+        let planes = window_to_planes(&w, 2, &spec).unwrap();
+        assert!(planes.iter().all(|&x| (-2.0..=2.0).contains(&x)));
     }
 
     #[test]

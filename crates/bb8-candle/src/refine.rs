@@ -30,7 +30,7 @@ use serde::{Deserialize, Serialize};
 use crate::mesh::ObjectMesh;
 use crate::nets::WindowNet;
 use crate::pipeline::normalise;
-use crate::preprocess::rgb8_to_planes;
+use crate::preprocess::{rgb8_to_planes, window_to_planes};
 use crate::weights::InputSpec;
 use crate::{Error, Result};
 
@@ -157,7 +157,7 @@ pub fn refiner_input_planes(
     kind: RefineKind,
     spec: &InputSpec,
 ) -> Result<Vec<f32>> {
-    let mut out = rgb8_to_planes(window_rgb, size_px, size_px, spec)?;
+    let mut out = window_to_planes(window_rgb, size_px, spec)?;
     out.reserve((kind.in_channels() - 3) * size_px * size_px);
     render_planes(
         mesh,
@@ -251,7 +251,7 @@ impl RefineCtx<'_> {
         let s = window.size_px;
         let ch = self.kind.in_channels();
         let kw = window.intrinsics(k)?;
-        let win_planes = rgb8_to_planes(window_rgb, s, s, self.spec)?;
+        let win_planes = window_to_planes(window_rgb, s, self.spec)?;
         let mut input = Vec::with_capacity(ch * s * s);
         let mut scratch = RenderScratch::default();
         let mut state = start;

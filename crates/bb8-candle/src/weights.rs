@@ -17,7 +17,7 @@ use crate::nets::{SegNet, SegNetConfig, WindowNet, WindowNetConfig, WindowNetKin
 use crate::{Error, Result};
 
 /// The format version this crate writes.
-pub const FORMAT_VERSION: &str = "1.4";
+pub const FORMAT_VERSION: &str = "1.5";
 /// The major version this crate reads; other majors are rejected.
 pub const FORMAT_MAJOR: u32 = 1;
 /// Largest weights file accepted \[bytes\]; shipped sets are a few MB.
@@ -185,6 +185,39 @@ pub struct InputSpec {
     pub std_rgb: [f32; 3],
     /// Image size the segmentation nets see \[px\] (paper: 512 × 384).
     pub seg_input_wh: [usize; 2],
+    /// How the colours of a window cut from the frame are evened out before
+    /// the normalisation above (format 1.5; absent, and left out of the
+    /// files that keep them: [`WindowColour::AsIs`]). Not in the paper.
+    #[serde(default, skip_serializing_if = "WindowColour::is_as_is")]
+    pub window_colour: WindowColour,
+}
+
+/// The colour step of every window cut from the frame (the window nets'
+/// image channels: corners, Direct, range classifier, refiners, verifier
+/// net), training and run time alike; the segmentation nets' frame and the
+/// refiners' renderings never take it. Not in the paper.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WindowColour {
+    /// The window's bytes as the camera gave them (every file before 1.5).
+    #[default]
+    AsIs,
+    /// Grey world: each channel's bytes times `m / m_c`, `m_c` the channel's
+    /// mean over the window and `m` the mean of the three, capped at 255
+    /// (the gain held to [`GREY_WORLD_GAIN_RANGE`]; a channel that is all 0
+    /// keeps gain 1), so that a white under a warm light and the same white
+    /// under a white-balancing camera reach the nets alike.
+    GreyWorld,
+}
+
+/// The range of a grey-world channel gain ([`WindowColour::GreyWorld`]).
+pub const GREY_WORLD_GAIN_RANGE: (f32, f32) = (0.25, 4.0);
+
+impl WindowColour {
+    /// Whether this is [`WindowColour::AsIs`] (left out of the metadata).
+    pub fn is_as_is(&self) -> bool {
+        *self == Self::AsIs
+    }
 }
 
 impl Default for InputSpec {
@@ -193,6 +226,7 @@ impl Default for InputSpec {
             mean_rgb: [0.5; 3],
             std_rgb: [0.25; 3],
             seg_input_wh: [512, 384],
+            window_colour: WindowColour::AsIs,
         }
     }
 }

@@ -20,7 +20,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use bb8_candle::nets::WindowNet;
-use bb8_candle::preprocess::rgb8_to_tensor;
+use bb8_candle::preprocess::window_to_tensor;
 use bb8_candle::weights::{NetConfig, WeightsFile};
 use bb8_candle::{Bb8, EstimateOptions, ImageRgb8, RefineKind};
 use bb8_core::metrics::proj;
@@ -184,7 +184,7 @@ impl DirectHead {
         let range = match self.classifiers.get(&obj_id) {
             Some(c) if symmetry != Symmetry::None => {
                 resample(false, &mut win)?;
-                let x = rgb8_to_tensor(&win, s, s, &meta.input).map_err(|e| err(&e))?;
+                let x = window_to_tensor(&win, s, &meta.input).map_err(|e| err(&e))?;
                 let r = c
                     .forward(&x)
                     .and_then(|l| l.argmax(D::Minus1)?.squeeze(0)?.to_scalar::<u32>())
@@ -195,7 +195,7 @@ impl DirectHead {
         };
         let mirrored = range.is_some_and(PoseRange::mirrored);
         resample(mirrored, &mut win)?;
-        let x = rgb8_to_tensor(&win, s, s, &meta.input).map_err(|e| err(&e))?;
+        let x = window_to_tensor(&win, s, &meta.input).map_err(|e| err(&e))?;
         let v = self
             .net
             .forward(&x)

@@ -7,7 +7,7 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use bb8_candle::nets::{SegNetConfig, WindowNetConfig};
-use bb8_candle::weights::NetConfig;
+use bb8_candle::weights::{NetConfig, WindowColour};
 use bb8_candle::RefineKind;
 use bb8_core::Symmetry;
 use bb8_data::bop::read_models_info;
@@ -62,6 +62,25 @@ impl CornerNet {
         WindowNetConfig {
             input_px: window_px,
             ..preset
+        }
+    }
+}
+
+/// `--window-colour`: [`WindowColour`] on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum WindowColourArg {
+    /// The window's bytes as the camera gave them (the paper; every set before format 1.5)
+    AsIs,
+    /// Grey world: each channel scaled so that the window's mean is grey, so that a white
+    /// under a warm light and under a white-balancing camera reach the nets alike
+    GreyWorld,
+}
+
+impl From<WindowColourArg> for WindowColour {
+    fn from(a: WindowColourArg) -> Self {
+        match a {
+            WindowColourArg::AsIs => Self::AsIs,
+            WindowColourArg::GreyWorld => Self::GreyWorld,
         }
     }
 }
@@ -130,6 +149,10 @@ pub struct TrainArgs {
     /// Side of the pose-net window, in pixels
     #[arg(long, default_value_t = 64)]
     window_px: usize,
+    /// Colours of the windows the window nets see (corners, classifiers, refiners, Direct),
+    /// here and at run time (recorded in the set; not in the paper)
+    #[arg(long, value_enum, default_value_t = WindowColourArg::AsIs)]
+    window_colour: WindowColourArg,
     /// Threads for the nets' arithmetic (sets RAYON_NUM_THREADS unless it is set already).
     /// Batches are made on one more thread. With 1 (the default) a step never waits on
     /// candle's parallel element-wise ops, which spin on a barrier and were up to 50x slower
@@ -234,6 +257,7 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<(), CliError> {
         corners,
         &refiner_kinds(args),
     );
+    meta.input.window_colour = args.window_colour.into();
     if args.direct_steps > 0 {
         let direct = WindowNetConfig {
             input_px: args.window_px,

@@ -27,7 +27,7 @@ use std::time::Instant;
 
 use bb8_candle::nets::{WindowNet, WindowNetConfig};
 use bb8_candle::pipeline::denormalise;
-use bb8_candle::preprocess::rgb8_to_planes;
+use bb8_candle::preprocess::window_to_planes;
 use bb8_candle::weights::InputSpec;
 use bb8_data::synth::{
     default_occluders, load_bop_objects, BackgroundBank, PoseSamplerConfig, SceneConfig,
@@ -66,7 +66,7 @@ fn sample(gen: &SceneGenerator, seed: u64, i: u64, spec: &InputSpec, range: bool
         if let Ok(s) = s {
             let px = s.window.size_px;
             return Sample {
-                planes: rgb8_to_planes(&s.rgb, px, px, spec).unwrap(),
+                planes: window_to_planes(&s.rgb, px, spec).unwrap(),
                 target: corner_targets(&s),
                 scale: s.window.scale,
                 range: u32::from(s.range.index()),

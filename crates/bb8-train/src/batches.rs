@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use bb8_candle::mesh::ObjectMesh;
 use bb8_candle::pipeline::normalise;
-use bb8_candle::preprocess::rgb8_to_planes;
+use bb8_candle::preprocess::{rgb8_to_planes, window_to_planes};
 use bb8_candle::refine::{corner_offsets, refiner_input_planes, RefineKind};
 use bb8_candle::weights::InputSpec;
 use bb8_core::resample::{resample_rgb8, ResampleSpec};
@@ -71,7 +71,7 @@ pub fn corners(
         let oi = (idx % n_obj as u64) as usize;
         let s = retry(idx, |i| gen.window(seed, i, oi))?;
         s_px = s.window.size_px;
-        input.extend(rgb8_to_planes(&s.rgb, s_px, s_px, spec).map_err(err)?);
+        input.extend(window_to_planes(&s.rgb, s_px, spec).map_err(err)?);
         let off = b * 16 * n_obj + 16 * oi;
         target[off..off + 16].copy_from_slice(&corner_targets(&s));
         weight[off..off + 16].fill(1.0);
@@ -101,7 +101,7 @@ pub fn classifier(
         let idx = step * batch as u64 + b as u64;
         let s = retry(idx, |i| gen.classifier_window(seed, i, oi))?;
         s_px = s.window.size_px;
-        input.extend(rgb8_to_planes(&s.rgb, s_px, s_px, spec).map_err(err)?);
+        input.extend(window_to_planes(&s.rgb, s_px, spec).map_err(err)?);
         labels.push(u32::from(s.range.index()));
     }
     let dev = Device::Cpu;

@@ -23,7 +23,7 @@
 //! image.
 
 use bb8_candle::pipeline::{denormalise, normalise};
-use bb8_candle::preprocess::rgb8_to_planes;
+use bb8_candle::preprocess::window_to_planes;
 use bb8_candle::weights::InputSpec;
 use bb8_core::mirror::mirrored_intrinsics;
 use bb8_core::nalgebra::{Point2, Vector3};
@@ -173,7 +173,7 @@ pub fn batch(
             ))
         })?;
         s_px = s.window.size_px;
-        input.extend(rgb8_to_planes(&s.rgb, s_px, s_px, spec).map_err(err)?);
+        input.extend(window_to_planes(&s.rgb, s_px, spec).map_err(err)?);
         let off = b * w + DIRECT_OUTPUTS * oi;
         target[off..off + DIRECT_OUTPUTS].copy_from_slice(&t);
         weight[off..off + 3].fill(1.0);

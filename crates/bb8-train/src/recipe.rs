@@ -6,10 +6,10 @@ use std::path::{Path, PathBuf};
 
 use bb8_candle::nets::{fold_batch_norms, SegNetConfig, WindowNet, WindowNetConfig};
 use bb8_candle::pipeline::denormalise;
-use bb8_candle::preprocess::rgb8_to_planes;
+use bb8_candle::preprocess::window_to_planes;
 use bb8_candle::weights::{
     write_weights, AnyNet, InputSpec, MirrorPlaneSpec, NetConfig, ObjectInfo, StoreDtype,
-    SymmetryHandling, Thresholds, WeightsMeta, WindowRuleSpec, FORMAT_VERSION,
+    SymmetryHandling, Thresholds, WeightsMeta, WindowColour, WindowRuleSpec, FORMAT_VERSION,
 };
 use bb8_candle::RefineKind;
 use bb8_core::mirror::MirrorPlane;
@@ -187,6 +187,14 @@ pub fn meta_for(
     }
 }
 
+/// How a [`WindowColour`] is named in messages (as `--window-colour` spells it).
+fn window_colour_name(c: WindowColour) -> &'static str {
+    match c {
+        WindowColour::AsIs => "as-is",
+        WindowColour::GreyWorld => "grey-world",
+    }
+}
+
 /// Trains every net of `meta` on `gen` and writes the weights to `out`.
 pub fn train_all(
     gen: &SceneGenerator,
@@ -287,6 +295,11 @@ pub fn train_all(
         for (k, record) in &sample_ids {
             run_id[*k] = record.clone();
         }
+        let window_net = !matches!(key.as_str(), "coarse" | "fine");
+        if window_net && !spec.window_colour.is_as_is() {
+            // Other window colours make another run of the window nets.
+            run_id["window_colour"] = json!(spec.window_colour);
+        }
         let run_id = run_id.to_string();
         if let Some(step) = warm {
             warm_started.insert(key.clone(), step);
@@ -306,6 +319,16 @@ pub fn train_all(
             candle_core::bail!(
                 "0 steps of `{key}` would leave it untrained: give it steps, or --warm-start from a set that has it"
             );
+        }
+        if let Some(theirs) = start.window_colour().filter(|&c| c != spec.window_colour) {
+            if steps == 0 && window_net {
+                candle_core::bail!(
+                    "0 steps of `{key}` would keep it as the warm-start set trained it, on {} windows, \
+                     in a set whose windows are {}: give it steps",
+                    window_colour_name(theirs),
+                    window_colour_name(spec.window_colour)
+                );
+            }
         }
         let report = match (&net, key.as_str()) {
             _ if steps == 0 => LoopReport::untouched(),
@@ -514,7 +537,7 @@ fn validate_corners(
         };
         let px = s.window.size_px;
         let x = Tensor::from_vec(
-            rgb8_to_planes(&s.rgb, px, px, spec)
+            window_to_planes(&s.rgb, px, spec)
                 .map_err(|e| candle_core::Error::msg(e.to_string()))?,
             (1, 3, px, px),
             &Device::Cpu,

@@ -14,7 +14,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use bb8_candle::weights::{
-    build_net, build_net_for_training, AnyNet, NetConfig, WeightsFile, WeightsMeta,
+    build_net, build_net_for_training, AnyNet, NetConfig, WeightsFile, WeightsMeta, WindowColour,
 };
 use candle_core::{Result, Tensor};
 use candle_nn::VarMap;
@@ -61,6 +61,16 @@ impl WarmStart {
     pub fn provenance(&self) -> Option<&serde_json::Value> {
         match self {
             Self::Weights { file, .. } => Some(&file.meta.provenance),
+            Self::Scratch | Self::Checkpoints(_) => None,
+        }
+    }
+
+    /// The window colours ([`WindowColour`]) the warm-start set's window
+    /// nets were trained on (`None` from scratch or checkpoints, which do not
+    /// record them).
+    pub fn window_colour(&self) -> Option<WindowColour> {
+        match self {
+            Self::Weights { file, .. } => Some(file.meta.input.window_colour),
             Self::Scratch | Self::Checkpoints(_) => None,
         }
     }
