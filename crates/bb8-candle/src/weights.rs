@@ -192,10 +192,12 @@ pub struct InputSpec {
     pub window_colour: WindowColour,
 }
 
-/// The colour step of every window cut from the frame (the window nets'
-/// image channels: corners, Direct, range classifier, refiners, verifier
-/// net), training and run time alike; the segmentation nets' frame and the
-/// refiners' renderings never take it. Not in the paper.
+/// The colour step of every window cut from the frame for the image
+/// channels of the corner, Direct, range-classifier and refiner nets, in
+/// training and at run time alike
+/// ([`crate::preprocess::window_to_planes`]); the segmentation nets' frame,
+/// the refiners' renderings and the verifier net's input never take it. Not
+/// in the paper.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum WindowColour {

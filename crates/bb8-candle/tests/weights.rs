@@ -292,3 +292,32 @@ fn split_levels_default_to_none_and_are_checked() {
     }
     assert_eq!(split_thresholds(0.5, 0).collect::<Vec<_>>(), [0.5]);
 }
+
+/// `window_colour` (format 1.5): absent from older files (read as as-is) and
+/// left out of the files that keep the windows as they are; grey world is
+/// written, read back, and an unknown value is refused.
+#[test]
+fn window_colour_defaults_to_as_is_and_round_trips() {
+    use bb8_candle::weights::{InputSpec, WindowColour};
+    let a = load("valid.safetensors").unwrap();
+    assert_eq!(a.meta.input.window_colour, WindowColour::AsIs);
+    let json = serde_json::to_string(&a.meta.input).unwrap();
+    assert!(!json.contains("window_colour"), "{json}");
+    let mut meta = a.meta.clone();
+    meta.input.window_colour = WindowColour::GreyWorld;
+    let json = serde_json::to_string(&meta.input).unwrap();
+    assert!(json.contains(r#""window_colour":"grey_world""#), "{json}");
+    let out = std::env::temp_dir().join(format!(
+        "bb8-weights-grey-{}.safetensors",
+        std::process::id()
+    ));
+    write_weights(&out, &meta, &nets_of(&a), a.meshes(), StoreDtype::F32).unwrap();
+    let b = WeightsFile::read(&out).unwrap();
+    std::fs::remove_file(&out).unwrap();
+    assert_eq!(b.meta.input.window_colour, WindowColour::GreyWorld);
+    let bad = json.replace("grey_world", "purple");
+    let err = serde_json::from_str::<InputSpec>(&bad)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("purple"), "{err}");
+}

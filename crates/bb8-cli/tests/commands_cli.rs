@@ -207,6 +207,23 @@ fn synth_and_train_reject_bad_input_without_leaving_files() {
         2,
     );
     assert!(err.contains("--white-balance"), "{err}");
+    // So is a window colour bb8 does not know.
+    let err = one_error_line(
+        &bb8(&[
+            "train",
+            "--objects",
+            "1",
+            "--out",
+            w,
+            "--window-colour",
+            "purple",
+        ]),
+        2,
+    );
+    assert!(
+        err.contains("purple") && err.contains("--window-colour"),
+        "{err}"
+    );
     assert!(!Path::new(w).exists());
 }
 

@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use bb8_candle::nets::{SegNetConfig, WindowNetConfig};
-use bb8_candle::weights::WeightsFile;
+use bb8_candle::weights::{WeightsFile, WindowColour};
 use bb8_candle::{Bb8, EstimateOptions, ImageRgb8, RefineKind};
 use bb8_data::bop::read_models_info;
 use bb8_data::synth::{load_bop_objects, BackgroundBank, SceneConfig, SceneGenerator};
@@ -220,5 +220,34 @@ fn every_net_trains_and_the_file_loads() {
         &from_file,
         "the weights set is for objects [11], this run trains [5]",
     );
+    // Grey-world windows: a window net kept from the as-is file would see
+    // windows it was not trained on, so 0 steps of one are refused ...
+    let mut grey = meta.clone();
+    grey.input.window_colour = WindowColour::GreyWorld;
+    refused(
+        &mut grey,
+        &from_file,
+        "on as-is windows, in a set whose windows are grey-world: give it steps",
+    );
+    // ... and the segmentation nets may be kept while the window nets train.
+    let window_nets = TrainPlan {
+        steps: NetSteps {
+            corners: 2,
+            classifier: 2,
+            refiner: 2,
+            ..no_steps
+        },
+        checkpoint_dir: Some(dir.join("ckpt-grey")),
+        ..from_file.clone()
+    };
+    let grey_out = dir.join("grey.safetensors");
+    let g = train_all(&gen, &mut grey, &window_nets, &grey_out).unwrap();
+    assert_eq!(g.reports["coarse"].steps_run, 0);
+    assert_eq!(g.reports["corners"].steps_run, 2);
+    let grey_file = WeightsFile::read(&grey_out).unwrap();
+    assert_eq!(grey_file.meta.input.window_colour, WindowColour::GreyWorld);
+    let net = Bb8::from_file(&grey_out).unwrap();
+    let est = net.estimate(&img, &k, &EstimateOptions::default()).unwrap();
+    assert!(est.iter().all(|e| e.pose.is_finite()));
     std::fs::remove_dir_all(&dir).unwrap();
 }
