@@ -169,20 +169,31 @@ impl WarmStart {
     }
 }
 
-/// Steps the provenance of a weights set says net `key` was trained: its
-/// `total_steps` (over the warm starts it came from), else, in sets written
-/// before that field, the `steps` of the run that wrote it; 0 when it does
-/// not say.
+/// Steps the provenance of a weights set says net `key` was trained, over
+/// every run of its chain ([`chain_steps`]); 0 when it does not say.
 fn trained_steps(meta: &WeightsMeta, key: &str) -> u64 {
-    ["total_steps", "steps"]
-        .iter()
-        .find_map(|field| {
-            meta.provenance
-                .get(field)
-                .and_then(|s| s.get(key))
-                .and_then(serde_json::Value::as_u64)
-        })
-        .unwrap_or(0)
+    chain_steps(&meta.provenance, key)
+}
+
+/// Steps of net `key` in the run that wrote `provenance` and the runs before
+/// it: that run's `steps` plus, when it was warm-started from a weights file,
+/// the file's own (its `warm_start_provenance`, walked down the chain, as
+/// sets written before `total_steps` recorded only the last run's steps
+/// there); otherwise its `total_steps` (a start from checkpoints, whose
+/// steps it counts), or in sets written before that field its `steps` plus
+/// its `warm_start_steps`.
+fn chain_steps(provenance: &serde_json::Value, key: &str) -> u64 {
+    let field = |name: &str| {
+        provenance
+            .get(name)
+            .and_then(|s| s.get(key))
+            .and_then(serde_json::Value::as_u64)
+    };
+    let own = field("steps").unwrap_or(0);
+    match provenance.get("warm_start_provenance") {
+        Some(earlier) if earlier.is_object() => own + chain_steps(earlier, key),
+        _ => field("total_steps").unwrap_or(own + field("warm_start_steps").unwrap_or(0)),
+    }
 }
 
 /// Whether `names` are exactly the variables of `vars`.
@@ -216,4 +227,35 @@ fn set_net_variables(vars: &VarMap, all: &HashMap<String, Tensor>, key: &str) ->
         var.set(&t.to_dtype(var.dtype())?)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+
+    use super::chain_steps;
+    use serde_json::json;
+
+    /// A chain of runs: the last two record `total_steps`, the one below
+    /// them (written before that field) only its own steps, so its
+    /// successors' totals missed the runs under it; the walk adds them all.
+    #[test]
+    fn steps_are_counted_down_the_whole_chain() {
+        let oldest = json!({"steps": {"corners": 300}, "warm_start_steps": {"corners": 200}});
+        let legacy = json!({"steps": {"corners": 1000}, "warm_start_steps": {"corners": 300},
+                            "warm_start_provenance": oldest});
+        let newer = json!({"steps": {"corners": 50}, "total_steps": {"corners": 1050},
+                           "warm_start_provenance": legacy});
+        let last = json!({"steps": {"corners": 7, "coarse": 2}, "total_steps": {"corners": 1057},
+                          "warm_start_provenance": newer});
+        // 7 + 50 + 1000 + (300 + 200 from a checkpoint start).
+        assert_eq!(chain_steps(&last, "corners"), 1557);
+        assert_eq!(chain_steps(&last, "coarse"), 2);
+        assert_eq!(chain_steps(&last, "fine"), 0);
+        // A run from checkpoints: its recorded total.
+        let ckpt = json!({"steps": {"corners": 5}, "total_steps": {"corners": 25},
+                          "warm_start_steps": {"corners": 20}});
+        assert_eq!(chain_steps(&ckpt, "corners"), 25);
+        assert_eq!(chain_steps(&json!({}), "corners"), 0);
+    }
 }
