@@ -15,6 +15,9 @@
 //!   the frame's and one window's resampling alone (bb8-core `resample_rgb8`);
 //! - `pipeline/resize_to_tensor_640x480_to_512x384`: the pipeline's resize stage
 //!   (the resampling plus normalisation into the segmentation input tensor);
+//! - `pipeline/window_to_planes_64x64_{asis,greyworld}`: one window into the
+//!   corner net's input planes, as it is and with grey world
+//!   (`--window-colour`);
 //! - `pipeline/refine_iteration_{mask,color}`: one refinement iteration of the ape
 //!   (render its 2825-triangle mesh at a pose, mask or colour refiner, corner
 //!   update, EPnP), as `Bb8::refine` runs it;
@@ -36,9 +39,11 @@ mod bench_weights;
 use std::hint::black_box;
 
 use bb8_candle::nets::WindowNetConfig;
-use bb8_candle::preprocess::resize_to_tensor;
+use bb8_candle::preprocess::{resize_to_tensor, window_to_planes};
 use bb8_candle::verify::{Verifier, FEATURE_COUNT, NET_LOGIT_INDEX};
-use bb8_candle::weights::{build_net, with_net, write_with_metadata, NetConfig, StoreDtype};
+use bb8_candle::weights::{
+    build_net, with_net, write_with_metadata, InputSpec, NetConfig, StoreDtype, WindowColour,
+};
 use bb8_candle::{Bb8, EstimateOptions, ImageRgb8, RefineKind};
 use bb8_core::nalgebra::Point2;
 use bb8_core::nalgebra::{Rotation3, Vector3};
@@ -139,6 +144,17 @@ fn bench_pipeline(c: &mut Criterion) {
             .unwrap()
         })
     });
+    // That window into the corner net's input planes, as it is and with grey world.
+    for colour in [WindowColour::AsIs, WindowColour::GreyWorld] {
+        let spec = InputSpec {
+            window_colour: colour,
+            ..meta.input
+        };
+        let id = format!("window_to_planes_64x64_{colour:?}").to_lowercase();
+        g.bench_function(BenchmarkId::new(id, &t), |b| {
+            b.iter(|| black_box(window_to_planes(&win_rgb, s, &spec).unwrap()))
+        });
+    }
 
     // The ape about 800 mm away, tilted, in its 64 px window.
     let pose = ObjToCam::new(
