@@ -413,21 +413,23 @@ mod tests {
         assert!((g[0] - 81.0 / 240.0).abs() < 1e-6, "{g:?}");
         assert_eq!(g[1..], [1.0, 4.0]);
         assert_eq!(grey_world_gains(&px(0, 0, 0, 4)), [1.0; 3]);
-        // A capped byte stays at 255: the planes never leave the byte range.
+        // A byte whose gain takes it past 255 is capped there: the blue of
+        // the first pixel (250 × 2.24) enters the net as 255 does (2.0).
         let spec = InputSpec {
             window_colour: WindowColour::GreyWorld,
             ..InputSpec::default()
         };
-        let v = window_to_planes(&[255, 10, 10, 255, 250, 10], 2, &spec);
-        assert!(v.is_err(), "a 2x2 window needs 12 bytes");
         let w = [
-            [250u8, 10, 10],
-            [240, 250, 10],
-            [250, 250, 10],
-            [200, 250, 10],
+            [200u8, 200, 250],
+            [200, 200, 10],
+            [200, 200, 10],
+            [200, 200, 10],
         ]
         .concat();
+        let g = grey_world_gains(&w);
+        assert!(g[2] > 2.2 && g[2] < 2.3, "{g:?}");
         let planes = window_to_planes(&w, 2, &spec).unwrap();
+        assert_eq!(planes[8], 2.0);
         assert!(planes.iter().all(|&x| (-2.0..=2.0).contains(&x)));
     }
 
