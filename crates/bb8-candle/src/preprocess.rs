@@ -109,6 +109,19 @@ pub fn rgb8_to_planes(rgb: &[u8], w: usize, h: usize, spec: &InputSpec) -> Resul
 /// compiles it for its SIMD level.
 #[inline(always)]
 fn rgb8_to_planes_inlined(rgb: &[u8], w: usize, h: usize, spec: &InputSpec) -> Result<Vec<f32>> {
+    planes_of(rgb, w, h, spec, |byte, _| f32::from(byte))
+}
+
+/// Interleaved RGB8 → planar normalised f32, each byte's level taken by
+/// `level(byte, channel)` first (the byte itself, or a graded byte).
+#[inline(always)]
+fn planes_of(
+    rgb: &[u8],
+    w: usize,
+    h: usize,
+    spec: &InputSpec,
+    level: impl Fn(u8, usize) -> f32,
+) -> Result<Vec<f32>> {
     let n = w * h;
     if rgb.len() != n * 3 {
         return Err(Error::input(format!(
@@ -125,9 +138,9 @@ fn rgb8_to_planes_inlined(rgb: &[u8], w: usize, h: usize, spec: &InputSpec) -> R
     let (r, rest) = out.split_at_mut(n);
     let (g, bl) = rest.split_at_mut(n);
     for (((px, r), g), bl) in rgb.chunks_exact(3).zip(r).zip(g).zip(bl) {
-        *r = f32::from(px[0]) * a[0] + b[0];
-        *g = f32::from(px[1]) * a[1] + b[1];
-        *bl = f32::from(px[2]) * a[2] + b[2];
+        *r = level(px[0], 0) * a[0] + b[0];
+        *g = level(px[1], 1) * a[1] + b[1];
+        *bl = level(px[2], 2) * a[2] + b[2];
     }
     Ok(out)
 }
@@ -141,26 +154,10 @@ pub fn window_to_planes(rgb: &[u8], s_px: usize, spec: &InputSpec) -> Result<Vec
     match spec.window_colour {
         WindowColour::AsIs => rgb8_to_planes(rgb, s_px, s_px, spec),
         WindowColour::GreyWorld => {
-            let n = s_px * s_px;
-            if rgb.len() != n * 3 {
-                return Err(Error::input(format!(
-                    "window buffer has {} bytes, {s_px}x{s_px} RGB8 needs {}",
-                    rgb.len(),
-                    n * 3
-                )));
-            }
             let gain = grey_world_gains(rgb);
-            let (a, b) = normalisation(spec);
-            let mut out = vec![0.0f32; 3 * n];
-            let (r, rest) = out.split_at_mut(n);
-            let (g, bl) = rest.split_at_mut(n);
-            let v = |byte: u8, c: usize| (f32::from(byte) * gain[c]).min(255.0) * a[c] + b[c];
-            for (((px, r), g), bl) in rgb.chunks_exact(3).zip(r).zip(g).zip(bl) {
-                *r = v(px[0], 0);
-                *g = v(px[1], 1);
-                *bl = v(px[2], 2);
-            }
-            Ok(out)
+            planes_of(rgb, s_px, s_px, spec, |byte, c| {
+                (f32::from(byte) * gain[c]).min(255.0)
+            })
         }
     }
 }

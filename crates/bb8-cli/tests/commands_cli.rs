@@ -193,37 +193,17 @@ fn synth_and_train_reject_bad_input_without_leaving_files() {
         assert!(err.contains(names), "{bad:?}: {err}");
     }
     one_error_line(&bb8(&["train", "--out", w]), 2);
-    // A white-balance share without a white balance is a usage error.
-    let err = one_error_line(
-        &bb8(&[
-            "train",
-            "--objects",
-            "1",
-            "--out",
-            w,
-            "--white-balance-prob",
-            "0.5",
-        ]),
-        2,
-    );
-    assert!(err.contains("--white-balance"), "{err}");
-    // So is a window colour bb8 does not know.
-    let err = one_error_line(
-        &bb8(&[
-            "train",
-            "--objects",
-            "1",
-            "--out",
-            w,
-            "--window-colour",
-            "purple",
-        ]),
-        2,
-    );
-    assert!(
-        err.contains("purple") && err.contains("--window-colour"),
-        "{err}"
-    );
+    // A white-balance share without a white balance is a usage error, and so
+    // is a window colour bb8 does not know.
+    for (bad, names) in [
+        (["--white-balance-prob", "0.5"], ["--white-balance", ""]),
+        (["--window-colour", "purple"], ["--window-colour", "purple"]),
+    ] {
+        let mut args = vec!["train", "--objects", "1", "--out", w];
+        args.extend(bad);
+        let err = one_error_line(&bb8(&args), 2);
+        assert!(names.iter().all(|n| err.contains(n)), "{bad:?}: {err}");
+    }
     assert!(!Path::new(w).exists());
 }
 
