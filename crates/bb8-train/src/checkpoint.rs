@@ -20,6 +20,9 @@ const SECONDS_KEY: &str = "bb8.train.seconds";
 const LOSS_KEY: &str = "bb8.train.loss";
 /// Prefix of optimiser-state tensors.
 const OPT_PREFIX: &str = "__opt__.";
+/// Largest safetensors header read for [`Checkpoint::variable_names`]
+/// (the safetensors crate's own limit).
+const MAX_HEADER_BYTES: u64 = 100_000_000;
 
 /// Where a run stood when its checkpoint was written.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -99,17 +102,26 @@ impl Checkpoint {
     }
 
     /// The names of the net variables the checkpoint holds (not its
-    /// optimiser state), read from its header: which net it is for (a plain
-    /// trunk, or one with training-time batch norms).
+    /// optimiser state), read from its header alone: which net it is for (a
+    /// plain trunk, or one with training-time batch norms).
     pub fn variable_names(&self) -> candle_core::Result<Vec<String>> {
-        let bytes = std::fs::read(&self.path)
-            .map_err(|e| candle_core::Error::msg(format!("{}: {e}", self.path.display())))?;
-        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
-            .map_err(|e| self.error(e.to_string()))?;
-        Ok(header
-            .tensors()
-            .into_keys()
-            .filter(|n| !n.starts_with(OPT_PREFIX))
+        use std::io::Read;
+        let io = |e: std::io::Error| self.error(e.to_string());
+        let mut file = std::fs::File::open(&self.path).map_err(io)?;
+        let mut len = [0u8; 8];
+        file.read_exact(&mut len).map_err(io)?;
+        let len = u64::from_le_bytes(len);
+        if len > MAX_HEADER_BYTES {
+            return Err(self.error(format!("a {len}-byte header is no checkpoint's")));
+        }
+        let mut header = Vec::new();
+        file.take(len).read_to_end(&mut header).map_err(io)?;
+        let entries: serde_json::Map<String, serde_json::Value> =
+            serde_json::from_slice(&header).map_err(|e| self.error(e.to_string()))?;
+        Ok(entries
+            .into_iter()
+            .map(|(name, _)| name)
+            .filter(|n| n != "__metadata__" && !n.starts_with(OPT_PREFIX))
             .collect())
     }
 

@@ -295,7 +295,7 @@ pub fn train_all(
         for (k, record) in &sample_ids {
             run_id[*k] = record.clone();
         }
-        let window_net = !matches!(key.as_str(), "coarse" | "fine");
+        let window_net = matches!(cfg, NetConfig::Window(_));
         if window_net && !spec.window_colour.is_as_is() {
             // Other window colours make another run of the window nets.
             run_id["window_colour"] = json!(spec.window_colour);

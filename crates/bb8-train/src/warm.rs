@@ -129,7 +129,7 @@ impl WarmStart {
                 return Ok(StartedNet {
                     vars,
                     net,
-                    warm_step: Some(trained_steps(&file.meta, key)),
+                    warm_step: Some(chain_steps(&file.meta.provenance, key)),
                     with_norms: false,
                 });
             }
@@ -169,19 +169,13 @@ impl WarmStart {
     }
 }
 
-/// Steps the provenance of a weights set says net `key` was trained, over
-/// every run of its chain ([`chain_steps`]); 0 when it does not say.
-fn trained_steps(meta: &WeightsMeta, key: &str) -> u64 {
-    chain_steps(&meta.provenance, key)
-}
-
-/// Steps of net `key` in the run that wrote `provenance` and the runs before
-/// it: that run's `steps` plus, when it was warm-started from a weights file,
-/// the file's own (its `warm_start_provenance`, walked down the chain, as
-/// sets written before `total_steps` recorded only the last run's steps
-/// there); otherwise its `total_steps` (a start from checkpoints, whose
-/// steps it counts), or in sets written before that field its `steps` plus
-/// its `warm_start_steps`.
+/// Steps of net `key` in the run that wrote `provenance` (a weights set's)
+/// and the runs before it, 0 when it does not say: that run's `steps` plus,
+/// when it was warm-started from a weights file, the file's own (its
+/// `warm_start_provenance`, walked down the chain, as sets written before
+/// `total_steps` recorded only the last run's steps there); otherwise its
+/// `total_steps` (a start from checkpoints, whose steps it counts), or in
+/// sets written before that field its `steps` plus its `warm_start_steps`.
 fn chain_steps(provenance: &serde_json::Value, key: &str) -> u64 {
     let field = |name: &str| {
         provenance
